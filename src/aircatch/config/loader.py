@@ -1,0 +1,70 @@
+"""Loading scenario files: packaged names or paths, with errors that name the field."""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+import yaml
+from pydantic import ValidationError
+
+from aircatch.config.models import Scenario
+from aircatch.errors import ScenarioError
+
+_PACKAGE_DIR = "scenarios"
+
+
+def available_scenarios() -> dict[str, str]:
+    """Packaged scenario names mapped to their one-line descriptions."""
+    out: dict[str, str] = {}
+    for entry in sorted(resources.files("aircatch.config").joinpath(_PACKAGE_DIR).iterdir(),
+                        key=lambda e: e.name):
+        if entry.name.endswith(".yaml"):
+            data = yaml.safe_load(entry.read_text())
+            out[entry.name[:-5]] = str(data.get("description", "")).strip().splitlines()[0] if data.get("description") else ""
+    return out
+
+
+def scenario_path(name_or_path: str | Path) -> Path:
+    """A packaged scenario's file by name, or the given path if it is a file."""
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") or p.exists():
+        if not p.is_file():
+            raise ScenarioError(f"scenario file not found: {p}")
+        return p
+    packaged = resources.files("aircatch.config").joinpath(_PACKAGE_DIR, f"{name_or_path}.yaml")
+    if not packaged.is_file():
+        raise ScenarioError(
+            f"unknown scenario {str(name_or_path)!r}; packaged ones: {', '.join(available_scenarios())}")
+    return Path(str(packaged))
+
+
+def _format(err: ValidationError) -> str:
+    lines = []
+    for e in err.errors():
+        loc = ".".join(str(x) for x in e["loc"]) or "(scenario)"
+        lines.append(f"field {loc}: {e['msg']}")
+    return "; ".join(lines)
+
+
+def parse_scenario(data: object, source: str = "<data>") -> Scenario:
+    """Validate an already-parsed mapping."""
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{source}: a scenario must be a mapping of keys, got {type(data).__name__}")
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as e:
+        raise ScenarioError(f"{source}: {_format(e)}") from None
+
+
+def load_scenario(name_or_path: str | Path, seed: int | None = None) -> Scenario:
+    """Load and validate a scenario; ``seed`` overrides the file's seed."""
+    path = scenario_path(name_or_path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise ScenarioError(f"{path}: not valid YAML: {e}") from None
+    scenario = parse_scenario(data, str(path))
+    if seed is not None:
+        scenario = scenario.model_copy(update={"seed": seed})
+    return scenario

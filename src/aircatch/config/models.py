@@ -1,0 +1,347 @@
+"""Typed scenario models.
+
+Every number a user may want to change lives here with its default and its source.  Models are
+strict: an unknown key, a wrong type or an impossible value fails at load with the field named.
+Angles are in degrees where the field name says ``_deg``, radians nowhere in configs.
+"""
+
+from __future__ import annotations
+
+import enum
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Vec3 = tuple[float, float, float]
+Pos = Annotated[float, Field(gt=0)]
+NonNeg = Annotated[float, Field(ge=0)]
+
+
+class StrictModel(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+class Role(str, enum.Enum):
+    GRABBER = "grabber"
+    TRACKER = "tracker"
+    IDLE = "idle"
+
+
+class SimConfig(StrictModel):
+    """Rates of the simulation loop (DESIGN.md: physics 500 Hz, cameras 30 Hz, guidance 20 Hz)."""
+
+    physics_rate_hz: Pos = 500.0
+    # ArduCopter runs its rate loop at 400 Hz; 100 Hz keeps three UAVs above 100x real time and
+    # is still four times faster than the motors' time constant.
+    control_rate_hz: Pos = 100.0
+    camera_rate_hz: Pos = 30.0
+    guidance_rate_hz: Pos = 20.0
+    duration_s: Pos = 120.0
+
+    @model_validator(mode="after")
+    def _rates_divide(self) -> "SimConfig":
+        ratio = self.physics_rate_hz / self.control_rate_hz
+        if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
+            raise ValueError(
+                f"control_rate_hz ({self.control_rate_hz}) must divide physics_rate_hz ({self.physics_rate_hz})")
+        if self.guidance_rate_hz > self.control_rate_hz:
+            raise ValueError("guidance_rate_hz must not exceed control_rate_hz")
+        return self
+
+
+class ArenaConfig(StrictModel):
+    """Flying area: a box centred on the world origin; leaving it is a geofence breach.
+    Defaults follow the MBZIRC 2020 arena (about 100 m x 60 m) and a 20 m ceiling."""
+
+    size_x: Pos = 100.0
+    size_y: Pos = 60.0
+    height: Pos = 20.0
+
+
+class TurbulenceConfig(StrictModel):
+    """Dryden turbulence, MIL-F-8785C low-altitude form (h < 1000 ft)."""
+
+    enabled: bool = True
+    # Wind speed at 20 ft (m/s): 15 kt is "light" in MIL-F-8785C; 3.0 m/s mean wind suits a
+    # lower value, so the default is the light level scaled to the mean wind at 20 ft.
+    w20_mps: NonNeg = 3.0
+
+
+class GustConfig(StrictModel):
+    """Discrete "1 - cosine" gusts (MIL-F-8785C) arriving as a Poisson process."""
+
+    enabled: bool = True
+    amplitude_mps: NonNeg = 1.5
+    duration_s: Pos = 2.0
+    mean_interval_s: Pos = 15.0
+
+
+class WindConfig(StrictModel):
+    mean_speed_mps: NonNeg = 3.0
+    # Direction the wind blows towards, ENU azimuth from world x, counter-clockwise.
+    direction_deg: float = 0.0
+    turbulence: TurbulenceConfig = TurbulenceConfig()
+    gusts: GustConfig = GustConfig()
+
+
+class AirframeConfig(StrictModel):
+    """A quadrotor in X configuration.  Defaults: IRIS (PX4 Gazebo model) scaled to the grabber's
+    2.2 kg with its arm and a thrust-to-weight of about 2.5 (DESIGN.md, reference parameters)."""
+
+    mass_kg: Pos = 2.2
+    inertia_kgm2: tuple[Pos, Pos, Pos] = (0.0427, 0.0427, 0.081)
+    arm_length_m: Pos = 0.25
+    prop_radius_m: Pos = 0.128
+    body_size_m: tuple[Pos, Pos, Pos] = (0.47, 0.47, 0.11)
+    thrust_to_weight: Annotated[float, Field(gt=1.0)] = 2.5
+    motor_time_constant_s: Pos = 0.02
+    # Rotor yaw moment per newton of thrust (m), IRIS "momentConstant".
+    moment_constant_m: Pos = 0.06
+    # Quadratic body drag 0.5 rho Cd A, per axis of the body frame (N s^2 / m^2).
+    drag_coefficient: tuple[NonNeg, NonNeg, NonNeg] = (0.035, 0.035, 0.07)
+    # Fastest horizontal speed the airframe can physically fly (m/s).
+    max_speed_mps: Pos = 16.0
+    color_rgba: tuple[float, float, float, float] = (0.2, 0.2, 0.25, 1.0)
+
+
+class AutopilotConfig(StrictModel):
+    """Cascaded controller that behaves like ArduCopter in GUIDED mode.  Gains from ArduPilot's
+    AC_PosControl defaults where they exist (PSC_*); attitude and rate loops tuned for the airframe."""
+
+    pos_xy_p: Pos = 1.0
+    vel_xy_p: Pos = 2.0
+    vel_xy_i: NonNeg = 1.0
+    vel_xy_d: NonNeg = 0.0
+    vel_xy_imax_mps2: NonNeg = 2.0
+    pos_z_p: Pos = 1.0
+    vel_z_p: Pos = 5.0
+    vel_z_i: NonNeg = 2.0
+    accel_xy_max_mps2: Pos = 8.0
+    angle_p: Pos = 9.0
+    rate_rp_p: Pos = 0.25
+    rate_rp_d: NonNeg = 0.004
+    rate_yaw_p: Pos = 0.4
+    yaw_p: Pos = 4.0
+    max_speed_xy_mps: Pos = 12.0
+    max_speed_z_mps: Pos = 3.0
+    max_tilt_deg: Annotated[float, Field(gt=0, lt=80)] = 35.0
+    max_yaw_rate_deg_s: Pos = 90.0
+    # GUIDED stops the vehicle if no set-point arrives for this long (ArduCopter: 3 s).
+    setpoint_timeout_s: Pos = 3.0
+    land_speed_mps: Pos = 0.5
+    takeoff_speed_mps: Pos = 1.5
+
+
+class SensorNoiseConfig(StrictModel):
+    """Standard deviations of the own-state report (an EKF output, not raw sensors)."""
+
+    position_m: NonNeg = 0.0
+    velocity_mps: NonNeg = 0.0
+    attitude_rad: NonNeg = 0.0
+    rate_rad_s: NonNeg = 0.0
+    # LightWare LW20/C: 1 cm resolution, 0.2-100 m.
+    lidar_m: NonNeg = 0.01
+    lidar_min_m: NonNeg = 0.2
+    lidar_max_m: Pos = 100.0
+
+
+class CameraMount(str, enum.Enum):
+    BODY = "body"
+    END_EFFECTOR = "end_effector"
+
+
+class CameraConfig(StrictModel):
+    """A Logitech C920 at 640x480: fy about 605 px (43.3 deg vertical field of view), 30 Hz."""
+
+    name: str
+    mount: CameraMount = CameraMount.BODY
+    # Position of the camera in its mount frame (m, FLU); optical axis along mount x, tilted up
+    # by pitch_up_deg.
+    position_m: Vec3 = (0.15, 0.0, 0.0)
+    pitch_up_deg: Annotated[float, Field(ge=-90, le=90)] = 0.0
+    width: Annotated[int, Field(gt=0, le=4096)] = 640
+    height: Annotated[int, Field(gt=0, le=4096)] = 480
+    fovy_deg: Annotated[float, Field(gt=1, lt=170)] = 43.3
+
+
+class ManipulatorConfig(StrictModel):
+    """Rack-and-pinion arm along body x ending in a ring with forward claws and a basket."""
+
+    # Arm root in the body frame (m, FLU): below the body so the ring clears the propellers.
+    mount_m: Vec3 = (0.2, 0.0, -0.12)
+    retracted_length_m: Pos = 0.35
+    stroke_m: Pos = 0.45
+    speed_mps: Pos = 0.3
+    ring_inner_radius_m: Pos = 0.16
+    ring_tube_radius_m: Pos = 0.01
+    claw_length_m: Pos = 0.12
+    claw_count: Annotated[int, Field(ge=3, le=16)] = 8
+    basket_depth_m: Pos = 0.3
+    # Axis of the basket pitched down towards its base so a caught ball rolls in, not out.
+    basket_tilt_deg: Annotated[float, Field(ge=0, le=45)] = 12.0
+    mass_kg: Pos = 0.3
+    # The grab switch closes when the ball's centre is within this distance of the base.
+    switch_range_m: Pos = 0.14
+
+
+class UavConfig(StrictModel):
+    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z][A-Za-z0-9_]*$")]
+    role: Role = Role.IDLE
+    start_m: Vec3 = (0.0, 0.0, 0.0)
+    start_yaw_deg: float = 0.0
+    airframe: AirframeConfig = AirframeConfig()
+    autopilot: AutopilotConfig = AutopilotConfig()
+    sensors: SensorNoiseConfig = SensorNoiseConfig()
+    manipulator: ManipulatorConfig | None = None
+    cameras: tuple[CameraConfig, ...] = ()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "UavConfig":
+        if self.autopilot.max_speed_xy_mps > self.airframe.max_speed_mps:
+            raise ValueError(
+                f"autopilot.max_speed_xy_mps ({self.autopilot.max_speed_xy_mps}) is above the "
+                f"airframe's limit airframe.max_speed_mps ({self.airframe.max_speed_mps})")
+        if self.role == Role.GRABBER and self.manipulator is None:
+            raise ValueError("a grabber needs a manipulator")
+        names = [c.name for c in self.cameras]
+        if len(set(names)) != len(names):
+            raise ValueError(f"camera names repeat: {names}")
+        if any(c.mount == CameraMount.END_EFFECTOR for c in self.cameras) and self.manipulator is None:
+            raise ValueError("an end_effector camera needs a manipulator")
+        return self
+
+
+def mavic_airframe() -> AirframeConfig:
+    """DJI Mavic Pro: about 0.73 kg, 0.335 m diagonal, 8.3 in props, up to 18 m/s."""
+    return AirframeConfig(
+        mass_kg=0.73, inertia_kgm2=(0.0035, 0.0035, 0.0065), arm_length_m=0.168,
+        prop_radius_m=0.105, body_size_m=(0.2, 0.085, 0.06), thrust_to_weight=3.0,
+        motor_time_constant_s=0.015, moment_constant_m=0.05, drag_coefficient=(0.012, 0.012, 0.03),
+        max_speed_mps=18.0, color_rgba=(0.55, 0.55, 0.55, 1.0))
+
+
+def mavic_autopilot() -> AutopilotConfig:
+    return AutopilotConfig(max_speed_xy_mps=18.0, rate_rp_p=0.03, rate_rp_d=0.0005, rate_yaw_p=0.04)
+
+
+class HoverPattern(StrictModel):
+    type: Literal["hover"] = "hover"
+    center_m: Vec3 = (0.0, 0.0, 8.0)
+
+    def max_speed(self) -> float:
+        return 0.0
+
+
+class LinePattern(StrictModel):
+    """Back and forth along a straight line of ``length_m`` centred on ``center_m``."""
+
+    type: Literal["line"] = "line"
+    center_m: Vec3 = (0.0, 0.0, 8.0)
+    heading_deg: float = 0.0
+    length_m: Pos = 20.0
+    speed_mps: Pos = 1.0
+
+    def max_speed(self) -> float:
+        return self.speed_mps
+
+
+class Figure8Pattern(StrictModel):
+    """Lemniscate of Gerono-like figure of eight, ``width_m`` end to end (MBZIRC: about 25 m)."""
+
+    type: Literal["figure8"] = "figure8"
+    center_m: Vec3 = (0.0, 0.0, 8.0)
+    heading_deg: float = 0.0
+    width_m: Pos = 25.0
+    speed_mps: Annotated[float, Field(ge=1.0, le=8.0)] = 5.0
+
+    def max_speed(self) -> float:
+        return self.speed_mps
+
+
+Pattern = Annotated[HoverPattern | LinePattern | Figure8Pattern, Field(discriminator="type")]
+
+
+class RodBallConfig(StrictModel):
+    """The 1.5 m rod on a 2-DoF joint under the target and the 18 cm red ball at its end."""
+
+    rod_length_m: Pos = 1.5
+    rod_radius_m: Pos = 0.006
+    rod_mass_kg: Pos = 0.05
+    ball_diameter_m: Pos = 0.18
+    # A light foam ball, as used in MBZIRC 2020 Challenge 1.
+    ball_mass_kg: Pos = 0.06
+    # The ball comes off when the force in its attachment exceeds this (N).
+    detach_force_n: Pos = 3.0
+    ball_drag_cd: NonNeg = 0.47
+    rod_drag_cd: NonNeg = 1.1
+    # Damping in the 2-DoF joint (N m s / rad): friction in the pivot.
+    joint_damping: NonNeg = 0.002
+    ball_rgba: tuple[float, float, float, float] = (0.85, 0.05, 0.05, 1.0)
+
+
+class TargetConfig(StrictModel):
+    name: str = "target"
+    airframe: AirframeConfig = Field(default_factory=mavic_airframe)
+    autopilot: AutopilotConfig = Field(default_factory=mavic_autopilot)
+    pattern: Pattern = HoverPattern()
+    rod: RodBallConfig = RodBallConfig()
+
+    @model_validator(mode="after")
+    def _speed(self) -> "TargetConfig":
+        if self.pattern.max_speed() > self.airframe.max_speed_mps:
+            raise ValueError(
+                f"pattern.speed_mps ({self.pattern.max_speed()}) is above the target's limit "
+                f"airframe.max_speed_mps ({self.airframe.max_speed_mps})")
+        return self
+
+
+class ObjectKind(str, enum.Enum):
+    DECOY_BOX = "decoy_box"
+    DECOY_BALL = "decoy_ball"
+    ROOF = "roof"
+    OBSTACLE = "obstacle"
+
+
+class StaticObjectConfig(StrictModel):
+    """A static object of the scene: the decoys of the perception tests, or an obstacle."""
+
+    name: Annotated[str, Field(pattern=r"^[A-Za-z][A-Za-z0-9_]*$")]
+    kind: ObjectKind
+    position_m: Vec3
+    # Box half sizes (decoy_box, roof, obstacle) or (ball radius, pole height, -) for decoy_ball.
+    size_m: tuple[Pos, Pos, Pos] = (0.5, 0.5, 0.5)
+    yaw_deg: float = 0.0
+    rgba: tuple[float, float, float, float] = (0.8, 0.05, 0.05, 1.0)
+
+
+class Scenario(StrictModel):
+    name: str
+    description: str = ""
+    seed: Annotated[int, Field(ge=0)] = 0
+    sim: SimConfig = SimConfig()
+    arena: ArenaConfig = ArenaConfig()
+    wind: WindConfig = WindConfig()
+    uavs: tuple[UavConfig, ...] = Field(min_length=1)
+    target: TargetConfig = TargetConfig()
+    objects: tuple[StaticObjectConfig, ...] = ()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Scenario":
+        names = [u.name for u in self.uavs] + [self.target.name] + [o.name for o in self.objects]
+        if len(set(names)) != len(names):
+            raise ValueError(f"names of UAVs, target and objects must be unique: {names}")
+        top = self.target.pattern.center_m[2]
+        if self.target.rod.rod_length_m >= self.arena.height:
+            raise ValueError(
+                f"target.rod.rod_length_m ({self.target.rod.rod_length_m}) is not below the "
+                f"arena height arena.height ({self.arena.height})")
+        if top - self.target.rod.rod_length_m - self.target.rod.ball_diameter_m < 0.3:
+            raise ValueError(
+                f"target.pattern.center_m altitude {top} m leaves the ball on the ground with a "
+                f"{self.target.rod.rod_length_m} m rod")
+        if top > self.arena.height:
+            raise ValueError(f"target.pattern.center_m altitude {top} m is above arena.height")
+        for u in self.uavs:
+            if abs(u.start_m[0]) > self.arena.size_x / 2 or abs(u.start_m[1]) > self.arena.size_y / 2:
+                raise ValueError(f"uavs.{u.name}.start_m {u.start_m} is outside the arena")
+        return self

@@ -1,0 +1,1 @@
+"""Pure geometry shared by every layer: rotations and the pinhole camera model."""

@@ -1,0 +1,51 @@
+"""Rotations between the project's frames (quaternions are (w, x, y, z), Hamilton convention).
+
+Written with numpy rather than scipy.spatial.transform because the autopilot calls these at its
+loop rate on single 3-vectors, where scipy's object overhead costs more than the arithmetic.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Camera axes (x right, y down, z forward) expressed in the body FLU frame for a camera whose
+# optical axis is body x: columns are the camera axes in body coordinates.
+R_BC_FORWARD = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix R (3, 3) of a unit quaternion q = (w, x, y, z)."""
+    w, x, y, z = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def yaw_to_quat(yaw: float) -> np.ndarray:
+    """Quaternion of a pure rotation by ``yaw`` (rad) about world z."""
+    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+
+
+def euler_to_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll), the aerospace ZYX convention."""
+    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
+    return np.array([
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ])
+
+
+def matrix_to_euler(R: np.ndarray) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) of R in the ZYX convention."""
+    pitch = float(np.arcsin(np.clip(-R[2, 0], -1.0, 1.0)))
+    roll = float(np.arctan2(R[2, 1], R[2, 2]))
+    yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+    return roll, pitch, yaw
+
+
+def wrap_angle(a: float) -> float:
+    """Angle wrapped to [-pi, pi)."""
+    return float((a + np.pi) % (2 * np.pi) - np.pi)

@@ -1,0 +1,156 @@
+"""Typed messages that cross layers.
+
+Every layer may import this module and nothing else of another layer's internals.  Each message is
+a small frozen dataclass with a time stamp ``t`` (s, simulation time in the simulator), and every
+field names its unit and frame.  Frames: world ``W`` is ENU with z up, body ``B`` is FLU (x
+forward, y left, z up), camera ``C`` is OpenCV's (x right, y down, z along the optical axis).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from aircatch.errors import InvalidStateError
+
+
+def _finite(name: str, *arrays: np.ndarray | float) -> None:
+    for a in arrays:
+        if not np.all(np.isfinite(a)):
+            raise InvalidStateError(f"{name} holds a non-finite value: {a!r}")
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """Own state of a vehicle as its autopilot reports it.
+
+    Attributes
+    ----------
+    t : float
+        Time of validity (s).
+    p_W : (3,) ndarray
+        Position of the body origin in the world frame (m, ENU).
+    v_W : (3,) ndarray
+        Velocity in the world frame (m/s).
+    q_WB : (4,) ndarray
+        Attitude, unit quaternion (w, x, y, z) rotating body vectors into the world frame.
+    omega_B : (3,) ndarray
+        Body angular rates (rad/s, FLU).
+    armed : bool
+        Motors armed.
+    """
+
+    t: float
+    p_W: np.ndarray
+    v_W: np.ndarray
+    q_WB: np.ndarray
+    omega_B: np.ndarray
+    armed: bool = True
+
+    def __post_init__(self) -> None:
+        _finite("VehicleState", self.t, self.p_W, self.v_W, self.q_WB, self.omega_B)
+
+    @property
+    def yaw(self) -> float:
+        """Heading (rad, ENU: 0 along world x, positive counter-clockwise)."""
+        w, x, y, z = self.q_WB
+        return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+
+@dataclass(frozen=True)
+class BodyVelocityCommand:
+    """Velocity set-point in the body frame levelled by yaw, plus a yaw rate (eqs. 1-3 output).
+
+    ``v_B`` is (forward, left, up) in m/s in the heading frame (body FLU with roll and pitch
+    removed, as ArduCopter interprets MAV_FRAME_BODY_OFFSET_NED velocities), ``yaw_rate`` in rad/s,
+    positive counter-clockwise seen from above.
+    """
+
+    t: float
+    v_B: np.ndarray
+    yaw_rate: float
+
+    def __post_init__(self) -> None:
+        _finite("BodyVelocityCommand", self.t, self.v_B, self.yaw_rate)
+
+
+@dataclass(frozen=True)
+class PositionCommand:
+    """World position set-point (m, ENU) and heading (rad); ``yaw=None`` keeps the heading."""
+
+    t: float
+    p_W: np.ndarray
+    yaw: float | None = None
+
+    def __post_init__(self) -> None:
+        _finite("PositionCommand", self.t, self.p_W)
+        if self.yaw is not None:
+            _finite("PositionCommand.yaw", self.yaw)
+
+
+class EventKind(enum.Enum):
+    """What the world reports as it happens."""
+
+    BALL_RELEASED = "ball_released"
+    GRAB_SWITCH_CLOSED = "grab_switch_closed"
+    COLLISION = "collision"
+    GROUND_CONTACT = "ground_contact"
+    GEOFENCE_BREACH = "geofence_breach"
+
+
+@dataclass(frozen=True)
+class Event:
+    """A time-stamped world event.  ``subject`` names the UAV (or the ball); ``value`` carries the
+    measured quantity where there is one (the release force in N)."""
+
+    t: float
+    kind: EventKind
+    subject: str
+    detail: str = ""
+    value: float | None = None
+
+    def to_dict(self) -> dict:
+        return {"t": round(self.t, 4), "kind": self.kind.value, "subject": self.subject,
+                "detail": self.detail, "value": self.value}
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    """Pinhole intrinsics (px).  MuJoCo renders an ideal pinhole, so there is no distortion."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    @property
+    def K(self) -> np.ndarray:
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class CameraFrame:
+    """One image with what is needed to interpret it.
+
+    ``image`` is (H, W, 3) uint8 RGB; ``R_WC`` (3, 3) and ``p_W`` (3,) give the camera pose in
+    the world (camera axes in OpenCV convention).
+    """
+
+    t: float
+    camera: str
+    image: np.ndarray
+    intrinsics: CameraIntrinsics
+    R_WC: np.ndarray
+    p_W: np.ndarray
+
+
+@dataclass(frozen=True)
+class WindSample:
+    """Air velocity at a point (m/s, world frame): mean wind + turbulence + gust."""
+
+    t: float
+    v_W: np.ndarray = field(default_factory=lambda: np.zeros(3))
