@@ -154,3 +154,134 @@ class WindSample:
 
     t: float
     v_W: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+@dataclass(frozen=True)
+class BallDetection:
+    """One ball found in one image by the shape-and-colour detector.
+
+    Attributes
+    ----------
+    t : float
+        Time of the image (s).
+    u, v : float
+        Centre of the fitted image circle (px, sub-pixel; (0, 0) is the centre of the top-left
+        pixel, u right, v down).
+    diameter_px : float
+        Diameter of the fitted image circle (px).
+    score : float
+        Shape score in [0, 1]: arc coverage times fill ratio; higher is rounder and fuller.
+    border_cut : bool
+        The ball is cut by the image (or region-of-interest) border; centre and diameter come
+        from the visible arc only.
+    cov_uv : (2, 2) ndarray
+        Covariance of (u, v) (px^2).
+    diameter_sigma_px : float
+        1-sigma uncertainty of ``diameter_px`` (px).
+    """
+
+    t: float
+    u: float
+    v: float
+    diameter_px: float
+    score: float
+    border_cut: bool
+    cov_uv: np.ndarray
+    diameter_sigma_px: float
+
+    def __post_init__(self) -> None:
+        _finite("BallDetection", self.t, self.u, self.v, self.diameter_px, self.cov_uv,
+                self.diameter_sigma_px)
+
+
+class TrackState(enum.Enum):
+    """Life cycle of the ball track."""
+
+    TENTATIVE = "tentative"  # seen, not yet confirmed by enough hits
+    CONFIRMED = "confirmed"  # associated with a detection in the latest frame
+    COASTING = "coasting"  # confirmed before, missed lately: predicted only
+    LOST = "lost"  # coasted longer than allowed; reported once, then dropped
+
+
+@dataclass(frozen=True)
+class BallTrack:
+    """Kalman estimate of the ball in the image (the x_i, y_i of eqs. 1-2 and their rates).
+
+    Attributes
+    ----------
+    t : float
+        Time of validity (s).
+    track_id : int
+        Identity of the track, kept through coasting and re-acquisition.
+    state : TrackState
+    u, v : float
+        Image position of the ball's centre (px).
+    d : float
+        Apparent diameter (px).
+    du, dv : float
+        Image velocity of the centre (px/s).
+    dd : float
+        Rate of change of the apparent diameter (px/s).
+    covariance : (6, 6) ndarray
+        Covariance of [u, v, d, du, dv, dd] (px^2, px^2/s, px^2/s^2).
+    time_since_seen : float
+        Time since the last associated detection (s); 0 when seen in this frame.
+    """
+
+    t: float
+    track_id: int
+    state: TrackState
+    u: float
+    v: float
+    d: float
+    du: float
+    dv: float
+    dd: float
+    covariance: np.ndarray
+    time_since_seen: float = 0.0
+
+    def __post_init__(self) -> None:
+        _finite("BallTrack", self.t, self.u, self.v, self.d, self.du, self.dv, self.dd,
+                self.covariance)
+
+
+@dataclass(frozen=True)
+class BallEstimate:
+    """Ball position from one camera's track or detection and the ball's known size.
+
+    Attributes
+    ----------
+    t : float
+        Time of validity (s).
+    range_m : float
+        Distance from the camera centre to the ball's centre (m): the r of eq. 3.
+    range_sigma_m : float
+        1-sigma uncertainty of ``range_m`` (m).
+    range_rate_mps : float
+        Rate of change of ``range_m`` (m/s), the r-dot of eq. 3; 0 from a single detection.
+    p_C : (3,) ndarray
+        Ball centre in the camera frame (m, OpenCV axes).
+    cov_C : (3, 3) ndarray
+        Covariance of ``p_C`` (m^2).
+    p_W : (3,) ndarray or None
+        Ball centre in the world frame (m, ENU); None when the camera pose was not given.
+    cov_W : (3, 3) ndarray or None
+        Covariance of ``p_W`` (m^2), camera pose taken as exact.
+    """
+
+    t: float
+    range_m: float
+    range_sigma_m: float
+    range_rate_mps: float
+    p_C: np.ndarray
+    cov_C: np.ndarray
+    p_W: np.ndarray | None = None
+    cov_W: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        _finite("BallEstimate", self.t, self.range_m, self.range_sigma_m, self.range_rate_mps,
+                self.p_C, self.cov_C)
+        if (self.p_W is None) != (self.cov_W is None):
+            raise InvalidStateError("BallEstimate: p_W and cov_W must be given together")
+        if self.p_W is not None:
+            _finite("BallEstimate.p_W", self.p_W, self.cov_W)

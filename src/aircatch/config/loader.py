@@ -64,7 +64,11 @@ def load_scenario(name_or_path: str | Path, seed: int | None = None) -> Scenario
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as e:
         raise ScenarioError(f"{path}: not valid YAML: {e}") from None
+    if isinstance(data, dict):
+        data.setdefault("name", path.stem)
     scenario = parse_scenario(data, str(path))
     if seed is not None:
+        if seed < 0:
+            raise ScenarioError(f"seed must be a non-negative integer, got {seed}")
         scenario = scenario.model_copy(update={"seed": seed})
     return scenario

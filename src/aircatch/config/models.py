@@ -34,6 +34,12 @@ class SimConfig(StrictModel):
     # ArduCopter runs its rate loop at 400 Hz; 100 Hz keeps three UAVs above 100x real time and
     # is still four times faster than the motors' time constant.
     control_rate_hz: Pos = 100.0
+    # Wind, drag, geofence and grab-switch updates: turbulence scale lengths give correlation
+    # times of seconds, so 25 Hz resolves them and saves most of the cost of doing it at 100 Hz.
+    air_rate_hz: Pos = 25.0
+    # Physics steps are checked one by one (ball release, contacts) only while a UAV is this
+    # close to the target, its rod or the ball, or near the ground; elsewhere nothing can touch.
+    interaction_radius_m: Pos = 4.0
     camera_rate_hz: Pos = 30.0
     guidance_rate_hz: Pos = 20.0
     duration_s: Pos = 120.0
@@ -44,6 +50,10 @@ class SimConfig(StrictModel):
         if abs(ratio - round(ratio)) > 1e-9 or ratio < 1:
             raise ValueError(
                 f"control_rate_hz ({self.control_rate_hz}) must divide physics_rate_hz ({self.physics_rate_hz})")
+        air = self.control_rate_hz / self.air_rate_hz
+        if abs(air - round(air)) > 1e-9 or air < 1:
+            raise ValueError(
+                f"air_rate_hz ({self.air_rate_hz}) must divide control_rate_hz ({self.control_rate_hz})")
         if self.guidance_rate_hz > self.control_rate_hz:
             raise ValueError("guidance_rate_hz must not exceed control_rate_hz")
         return self
@@ -111,17 +121,26 @@ class AutopilotConfig(StrictModel):
     pos_xy_p: Pos = 1.0
     vel_xy_p: Pos = 2.0
     vel_xy_i: NonNeg = 1.0
-    vel_xy_d: NonNeg = 0.0
+    vel_xy_d: NonNeg = 0.5
     vel_xy_imax_mps2: NonNeg = 2.0
     pos_z_p: Pos = 1.0
     vel_z_p: Pos = 5.0
     vel_z_i: NonNeg = 2.0
-    accel_xy_max_mps2: Pos = 8.0
-    angle_p: Pos = 9.0
-    rate_rp_p: Pos = 0.25
-    rate_rp_d: NonNeg = 0.004
-    rate_yaw_p: Pos = 0.4
-    yaw_p: Pos = 4.0
+    accel_xy_max_mps2: Pos = 4.0
+    jerk_xy_max_mps3: Pos = 15.0
+    # Attitude P (1/s): body-rate demand per radian of attitude error.
+    angle_p: Pos = 8.0
+    yaw_p: Pos = 3.0
+    # Rate loop in angular acceleration per rate error (1/s) and per rate-error derivative (-);
+    # the torque is the inertia times that, so one tuning fits airframes of any size.
+    rate_rp_p: Pos = 25.0
+    rate_rp_d: NonNeg = 0.05
+    rate_rp_i: NonNeg = 40.0
+    # Limit of the rate integrator (rad/s^2 of angular acceleration).
+    rate_rp_imax: NonNeg = 60.0
+    rate_yaw_p: Pos = 15.0
+    # Yaw-rate commands are shaped with this angular acceleration (ArduCopter ATC_ACCEL_Y_MAX).
+    yaw_accel_max_deg_s2: Pos = 270.0
     max_speed_xy_mps: Pos = 12.0
     max_speed_z_mps: Pos = 3.0
     max_tilt_deg: Annotated[float, Field(gt=0, lt=80)] = 35.0
@@ -180,8 +199,8 @@ class ManipulatorConfig(StrictModel):
     # Axis of the basket pitched down towards its base so a caught ball rolls in, not out.
     basket_tilt_deg: Annotated[float, Field(ge=0, le=45)] = 12.0
     mass_kg: Pos = 0.3
-    # The grab switch closes when the ball's centre is within this distance of the base.
-    switch_range_m: Pos = 0.14
+    # The proximity switches in the base close when the ball's surface is this close to the base.
+    switch_gap_m: Pos = 0.03
 
 
 class UavConfig(StrictModel):
@@ -189,6 +208,8 @@ class UavConfig(StrictModel):
     role: Role = Role.IDLE
     start_m: Vec3 = (0.0, 0.0, 0.0)
     start_yaw_deg: float = 0.0
+    # Altitude the UAV climbs to and holds when a run has nothing else for it to do (m).
+    hold_altitude_m: Pos = 6.0
     airframe: AirframeConfig = AirframeConfig()
     autopilot: AutopilotConfig = AutopilotConfig()
     sensors: SensorNoiseConfig = SensorNoiseConfig()
@@ -221,7 +242,7 @@ def mavic_airframe() -> AirframeConfig:
 
 
 def mavic_autopilot() -> AutopilotConfig:
-    return AutopilotConfig(max_speed_xy_mps=18.0, rate_rp_p=0.03, rate_rp_d=0.0005, rate_yaw_p=0.04)
+    return AutopilotConfig(max_speed_xy_mps=18.0)
 
 
 class HoverPattern(StrictModel):
@@ -240,6 +261,16 @@ class LinePattern(StrictModel):
     heading_deg: float = 0.0
     length_m: Pos = 20.0
     speed_mps: Pos = 1.0
+    # Acceleration of the turn-arounds at the ends (m/s^2).
+    turn_accel_mps2: Pos = 1.0
+
+    @model_validator(mode="after")
+    def _room_to_turn(self) -> "LinePattern":
+        if self.speed_mps ** 2 / self.turn_accel_mps2 > self.length_m:
+            raise ValueError(
+                f"length_m ({self.length_m}) is too short to reach speed_mps ({self.speed_mps}) "
+                f"and turn at turn_accel_mps2 ({self.turn_accel_mps2})")
+        return self
 
     def max_speed(self) -> float:
         return self.speed_mps
@@ -314,6 +345,19 @@ class StaticObjectConfig(StrictModel):
     rgba: tuple[float, float, float, float] = (0.8, 0.05, 0.05, 1.0)
 
 
+class RenderConfig(StrictModel):
+    """Renderer quality.  Shadows, reflections and multisampling cost 2-10x the render time on a
+    CPU (Mesa) and add nothing the detectors need, so they are off by default."""
+
+    shadows: bool = False
+    reflections: bool = False
+    multisamples: Annotated[int, Field(ge=0, le=16)] = 0
+    chase_width: Annotated[int, Field(gt=0, le=4096)] = 640
+    chase_height: Annotated[int, Field(gt=0, le=4096)] = 480
+    # Chase camera position (m, world); it keeps the target drone in view.
+    chase_position_m: Vec3 = (-18.0, -14.0, 9.0)
+
+
 class Scenario(StrictModel):
     name: str
     description: str = ""
@@ -324,6 +368,7 @@ class Scenario(StrictModel):
     uavs: tuple[UavConfig, ...] = Field(min_length=1)
     target: TargetConfig = TargetConfig()
     objects: tuple[StaticObjectConfig, ...] = ()
+    render: RenderConfig = RenderConfig()
 
     @model_validator(mode="after")
     def _consistent(self) -> "Scenario":

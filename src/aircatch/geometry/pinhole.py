@@ -59,3 +59,47 @@ def sphere_image_diameter(K: CameraIntrinsics, diameter: float, distance: float)
     the camera, measured near the image centre: d = 2 f tan(asin(R / r))."""
     half = np.arcsin(np.clip(0.5 * diameter / distance, 0.0, 1.0))
     return float(2 * K.fy * np.tan(half))
+
+
+def sphere_image_circle(K: CameraIntrinsics, R_WC: np.ndarray, p_WC: np.ndarray, p_W: np.ndarray,
+                        diameter: float) -> np.ndarray:
+    """The circle a detector fits to the image of a sphere: (u, v, d) in px.
+
+    Off the optical axis a sphere images as an ellipse, elongated along the radial direction,
+    whose centre is not the projection of the sphere's centre.  With theta the angle of the
+    centre from the optical axis and alpha = asin(R / r) the sphere's angular radius, on the
+    unit-focal image plane the ellipse spans tan(theta - alpha) .. tan(theta + alpha) radially
+    and has the tangential semi-axis sin(alpha) / sqrt(cos^2 theta - sin^2 alpha).  A least-squares
+    circle lands on its centre with a radius close to the mean of its semi-axes; ``d`` is twice
+    that mean (on the axis, d = 2 f tan(alpha) as in :func:`sphere_image_diameter`).
+
+    Parameters
+    ----------
+    K : intrinsics (square pixels assumed; ``fy`` scales the diameter).
+    R_WC, p_WC : camera pose, as in :func:`project`.
+    p_W : (3,) sphere centre in the world (m).
+    diameter : sphere diameter (m).
+
+    Raises
+    ------
+    ValueError
+        When the sphere is not wholly in front of the camera (its image is no ellipse).
+    """
+    p_C = (np.asarray(p_W, float) - p_WC) @ R_WC
+    dist = float(np.linalg.norm(p_C))
+    theta = float(np.arctan2(np.hypot(p_C[0], p_C[1]), p_C[2]))
+    alpha = float(np.arcsin(min(0.5 * diameter / dist, 1.0)))
+    if theta + alpha >= np.pi / 2 - 1e-9:
+        raise ValueError(f"sphere at p_C={p_C} (diameter {diameter} m) is not wholly in front of the camera")
+    rho, mean_semi_axis = sphere_ellipse(theta, alpha)
+    phi = np.arctan2(p_C[1], p_C[0])
+    return np.array([K.cx + K.fx * rho * np.cos(phi), K.cy + K.fy * rho * np.sin(phi),
+                     2.0 * K.fy * mean_semi_axis])
+
+
+def sphere_ellipse(theta: float, alpha: float) -> tuple[float, float]:
+    """Distance of the ellipse centre from the principal point and mean semi-axis, both on the
+    unit-focal image plane, of a sphere seen at angle ``theta`` with angular radius ``alpha``."""
+    lo, hi = np.tan(theta - alpha), np.tan(theta + alpha)
+    minor = np.sin(alpha) / np.sqrt(np.cos(theta) ** 2 - np.sin(alpha) ** 2)
+    return float(0.5 * (hi + lo)), float(0.5 * (0.5 * (hi - lo) + minor))

@@ -1,0 +1,24 @@
+description: >-
+  MBZIRC 2020 Challenge 1 style: the target drone flies a 25 m figure of eight at 5 m/s; a
+  tracker and a grabber.
+seed: 0
+sim: {duration_s: 180}
+wind: {mean_speed_mps: 3.0, direction_deg: 30}
+target:
+  pattern: {type: figure8, center_m: [0.0, 0.0, 8.0], width_m: 25.0, speed_mps: 5.0}
+uavs:
+  - name: grabber
+    role: grabber
+    start_m: [-20.0, -10.0, 0.0]
+    hold_altitude_m: 6.3
+    manipulator: {}
+    cameras:
+      - {name: grabber_body, mount: body, position_m: [0.1, 0.0, 0.2]}
+      - {name: grabber_ee, mount: end_effector}
+  - name: tracker
+    role: tracker
+    start_m: [-20.0, 10.0, 0.0]
+    hold_altitude_m: 7.0
+    airframe: {mass_kg: 1.9}
+    cameras:
+      - {name: tracker_cam, mount: body, position_m: [0.2, 0.0, 0.03]}

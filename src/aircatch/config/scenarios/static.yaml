@@ -1,0 +1,17 @@
+description: >-
+  The paper's first experiment: the target drone hovers with the ball below it; one grabber
+  finds and captures it.
+seed: 0
+sim: {duration_s: 150}
+wind: {mean_speed_mps: 3.0, direction_deg: 30}
+target:
+  pattern: {type: hover, center_m: [8.0, 0.0, 8.0]}
+uavs:
+  - name: grabber
+    role: grabber
+    start_m: [-8.0, 0.0, 0.0]
+    hold_altitude_m: 6.3
+    manipulator: {}
+    cameras:
+      - {name: grabber_body, mount: body, position_m: [0.1, 0.0, 0.2]}
+      - {name: grabber_ee, mount: end_effector}

@@ -1,0 +1,216 @@
+"""Cascaded multirotor controller in the manner of ArduCopter's GUIDED mode.
+
+position -> velocity (P, ``PSC_POSXY_P``/``PSC_POSZ_P``) -> acceleration (shaped velocity target
+with acceleration feed-forward plus PID, ``PSC_VELXY_*``/``PSC_VELZ_*``, as AC_PosControl) ->
+thrust vector and attitude (tilt limited to ``max_tilt``) -> body rates (geometric attitude error,
+Lee et al. 2010) -> torques (rate P-D) -> rotor thrusts (X-quad mixer).
+
+Written with plain floats and tuples instead of numpy: at 100 Hz for four vehicles the per-call
+overhead of numpy on 3-vectors would cost more than the physics.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from aircatch.config.models import AirframeConfig, AutopilotConfig
+
+G = 9.81
+
+
+@dataclass
+class ControlTarget:
+    """What the outer loop tracks this tick: a velocity (m/s, world ENU), optionally a position to
+    close on (its P term adds to the velocity), a heading (rad) and a yaw-rate feed-forward
+    (rad/s).  Horizontal acceleration feed-forward comes from shaping the velocity target."""
+
+    v_W: tuple[float, float, float]
+    yaw: float
+    p_W: tuple[float, float, float] | None = None
+    yaw_rate_ff: float = 0.0
+
+
+def rotor_layout(af: AirframeConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Rotor positions (4, 3) in the body frame and spin signs (+1 counter-clockwise seen from
+    above), X configuration: front-left, rear-left, rear-right, front-right."""
+    a = af.arm_length_m / math.sqrt(2.0)
+    pos = np.array([[a, a, 0.0], [-a, a, 0.0], [-a, -a, 0.0], [a, -a, 0.0]])
+    spin = np.array([1.0, -1.0, 1.0, -1.0])
+    return pos, spin
+
+
+def max_rotor_thrust(af: AirframeConfig) -> float:
+    """Thrust of one rotor at full throttle (N), from the thrust-to-weight ratio."""
+    return af.thrust_to_weight * af.mass_kg * G / 4.0
+
+
+def mixer_matrix(af: AirframeConfig) -> np.ndarray:
+    """Inverse of the allocation [T, tau_x, tau_y, tau_z] = A f, so f = M [T, tau]."""
+    pos, spin = rotor_layout(af)
+    A = np.vstack([np.ones(4), pos[:, 1], -pos[:, 0], -spin * af.moment_constant_m])
+    return np.linalg.inv(A)
+
+
+class MultirotorController:
+    """One vehicle's cascade from a :class:`ControlTarget` to four rotor thrusts.
+
+    ``update`` takes the state as plain floats: position and velocity in the world frame, the
+    rotation matrix R_WB (row-major 9-tuple) and the body rates.
+    """
+
+    def __init__(self, airframe: AirframeConfig, autopilot: AutopilotConfig, dt: float) -> None:
+        self.af = airframe
+        self.ap = autopilot
+        self.dt = dt
+        self.mass = airframe.mass_kg
+        self.J = airframe.inertia_kgm2
+        self.t_max = max_rotor_thrust(airframe)
+        self.M = [tuple(float(x) for x in row) for row in mixer_matrix(airframe)]
+        self.tan_tilt = math.tan(math.radians(autopilot.max_tilt_deg))
+        self.yaw_rate_max = math.radians(autopilot.max_yaw_rate_deg_s)
+        # Integrated acceleration correction (m/s^2) of the velocity PID, world frame.
+        self.i_xy = [0.0, 0.0]
+        self.i_z = 0.0
+        self.prev_err_xy = (0.0, 0.0)
+        self.v_shaped: list[float] | None = None
+        self.a_shaped = (0.0, 0.0)
+        self.prev_rate_err = (0.0, 0.0)
+        self.i_rate = (0.0, 0.0)
+
+    def reset(self) -> None:
+        self.i_xy = [0.0, 0.0]
+        self.i_z = 0.0
+        self.prev_err_xy = (0.0, 0.0)
+        self.v_shaped = None
+        self.a_shaped = (0.0, 0.0)
+        self.prev_rate_err = (0.0, 0.0)
+        self.i_rate = (0.0, 0.0)
+
+    def _velocity_target(self, target: ControlTarget, p, v) -> tuple[float, float, float]:
+        ap = self.ap
+        vx, vy, vz = target.v_W
+        if target.p_W is not None:
+            vx += ap.pos_xy_p * (target.p_W[0] - p[0])
+            vy += ap.pos_xy_p * (target.p_W[1] - p[1])
+            vz += ap.pos_z_p * (target.p_W[2] - p[2])
+        sp = math.hypot(vx, vy)
+        if sp > ap.max_speed_xy_mps:
+            vx, vy = vx * ap.max_speed_xy_mps / sp, vy * ap.max_speed_xy_mps / sp
+        vz = max(-ap.max_speed_z_mps, min(ap.max_speed_z_mps, vz))
+        return vx, vy, vz
+
+    def update(self, target: ControlTarget, p, v, R, omega) -> tuple[float, float, float, float]:
+        """Rotor thrusts (N) for this tick.
+
+        Parameters
+        ----------
+        target : what to track.
+        p, v : world position (m) and velocity (m/s), 3-sequences of floats.
+        R : R_WB as a row-major 9-sequence.
+        omega : body rates (rad/s), 3-sequence.
+        """
+        ap, dt = self.ap, self.dt
+        vx_t, vy_t, vz_t = self._velocity_target(target, p, v)
+        # Shape the horizontal velocity target with acceleration and jerk limits (as
+        # AC_PosControl's shape_vel_accel): a step command becomes an S-curve whose acceleration
+        # is fed forward, so the vehicle neither kicks nor overshoots when the ramp ends.
+        vs = self.v_shaped
+        if vs is None:
+            vs = self.v_shaped = [v[0], v[1]]
+        ex_s, ey_s = vx_t - vs[0], vy_t - vs[1]
+        e_s = math.sqrt(ex_s * ex_s + ey_s * ey_s)
+        a_max, j_max = ap.accel_xy_max_mps2, ap.jerk_xy_max_mps3
+        if e_s > 1e-9:
+            # sqrt controller: the largest acceleration that can still be ramped down in time.
+            a_mag = min(a_max, math.sqrt(2.0 * j_max * e_s), e_s / dt)
+            adx, ady = ex_s / e_s * a_mag, ey_s / e_s * a_mag
+        else:
+            adx = ady = 0.0
+        asx, asy = self.a_shaped
+        jx, jy = adx - asx, ady - asy
+        jn = math.sqrt(jx * jx + jy * jy)
+        jstep = j_max * dt
+        if jn > jstep:
+            jx, jy = jx * jstep / jn, jy * jstep / jn
+        asx, asy = asx + jx, asy + jy
+        self.a_shaped = (asx, asy)
+        vs[0] += asx * dt
+        vs[1] += asy * dt
+        dvx, dvy = asx * dt, asy * dt
+
+        # Velocity PID -> acceleration (m/s^2), world frame, with the shaped target's
+        # derivative as feed-forward.
+        ex, ey, ez = vs[0] - v[0], vs[1] - v[1], vz_t - v[2]
+        imax = ap.vel_xy_imax_mps2
+        ix = min(imax, max(-imax, self.i_xy[0] + ap.vel_xy_i * ex * dt))
+        iy = min(imax, max(-imax, self.i_xy[1] + ap.vel_xy_i * ey * dt))
+        self.i_xy = [ix, iy]
+        self.i_z = min(4.0, max(-4.0, self.i_z + ap.vel_z_i * ez * dt))
+        pex, pey = self.prev_err_xy
+        self.prev_err_xy = (ex, ey)
+        kd = ap.vel_xy_d / dt
+        ax = dvx / dt + ap.vel_xy_p * ex + ix + kd * (ex - pex)
+        ay = dvy / dt + ap.vel_xy_p * ey + iy + kd * (ey - pey)
+        az = ap.vel_z_p * ez + self.i_z
+
+        # Thrust direction b3 along a + g e_z, horizontal part limited by the tilt limit.
+        fz = max(0.2 * G, az + G)
+        ah = math.sqrt(ax * ax + ay * ay)
+        ah_max = min(ap.accel_xy_max_mps2 * 1.5, fz * self.tan_tilt)
+        if ah > ah_max:
+            ax, ay = ax * ah_max / ah, ay * ah_max / ah
+        fn = math.sqrt(ax * ax + ay * ay + fz * fz)
+        b3x, b3y, b3z = ax / fn, ay / fn, fz / fn
+        # b2 = b3 x (cos yaw, sin yaw, 0) normalised, b1 = b2 x b3 (Lee et al. 2010).
+        cy, sy = math.cos(target.yaw), math.sin(target.yaw)
+        b2x, b2y, b2z = -b3z * sy, b3z * cy, b3x * sy - b3y * cy
+        n2 = math.sqrt(b2x * b2x + b2y * b2y + b2z * b2z)
+        b2x, b2y, b2z = b2x / n2, b2y / n2, b2z / n2
+        b1x, b1y, b1z = b2y * b3z - b2z * b3y, b2z * b3x - b2x * b3z, b2x * b3y - b2y * b3x
+        # Collective thrust: the demanded force along the current body z.
+        thrust = self.mass * fn * max(0.0, b3x * R[2] + b3y * R[5] + b3z * R[8])
+
+        # Attitude error e_R = 1/2 vee(Rd^T R - R^T Rd), Rd = [b1 b2 b3] as columns.
+        # (Rd^T R)_ij = b_i . R[:, j]
+        e01 = b1x * R[1] + b1y * R[4] + b1z * R[7]
+        e02 = b1x * R[2] + b1y * R[5] + b1z * R[8]
+        e10 = b2x * R[0] + b2y * R[3] + b2z * R[6]
+        e12 = b2x * R[2] + b2y * R[5] + b2z * R[8]
+        e20 = b3x * R[0] + b3y * R[3] + b3z * R[6]
+        e21 = b3x * R[1] + b3y * R[4] + b3z * R[7]
+        wx_d = -ap.angle_p * 0.5 * (e21 - e12)
+        wy_d = -ap.angle_p * 0.5 * (e02 - e20)
+        wmax = self.yaw_rate_max
+        wz_d = min(wmax, max(-wmax, -ap.yaw_p * 0.5 * (e10 - e01) + target.yaw_rate_ff))
+
+        # Rate loop: angular acceleration demand alpha = kp e + kd de/dt, torque = J alpha, so
+        # the gains are independent of the airframe's inertia.
+        erx, ery = wx_d - omega[0], wy_d - omega[1]
+        prx, pry = self.prev_rate_err
+        self.prev_rate_err = (erx, ery)
+        kdr = ap.rate_rp_d / dt
+        # The integrator holds the torque of a centre of mass off the rotor plane's centre (the
+        # grabber's arm), as ArduCopter's ATC_RAT_*_I does.
+        lim = ap.rate_rp_imax
+        irx = min(lim, max(-lim, self.i_rate[0] + ap.rate_rp_i * erx * dt))
+        iry = min(lim, max(-lim, self.i_rate[1] + ap.rate_rp_i * ery * dt))
+        self.i_rate = (irx, iry)
+        J = self.J
+        tx = J[0] * (ap.rate_rp_p * erx + irx + kdr * (erx - prx))
+        ty = J[1] * (ap.rate_rp_p * ery + iry + kdr * (ery - pry))
+        tz = J[2] * ap.rate_yaw_p * (wz_d - omega[2])
+        return self._mix(thrust, tx, ty, tz)
+
+    def _mix(self, T: float, tx: float, ty: float, tz: float) -> tuple[float, float, float, float]:
+        M, tmax = self.M, self.t_max
+        f = [a * T + b * tx + c * ty + d * tz for a, b, c, d in M]
+        # Keep attitude authority at saturation: shift the collective before clipping, and give
+        # up yaw first (as ArduCopter's motor mixer does).
+        hi, lo = max(f), min(f)
+        if hi > tmax:
+            shift = min(hi - tmax, max(0.0, lo))
+            f = [x - shift for x in f]
+        return tuple(min(tmax, max(0.0, x)) for x in f)

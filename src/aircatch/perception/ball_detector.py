@@ -1,0 +1,375 @@
+"""Red-ball detector by colour and shape (the paper's "shape and color" segmentation, Sec. II).
+
+Pipeline: an HSV threshold for red (both ends of the hue circle) on a downscaled copy finds
+candidate blobs cheaply; each candidate is re-segmented at full resolution inside a small window
+and a circle is fitted to its outline.  The fit is robust to what hides part of a ball: outline
+points on the image (or region-of-interest) border are left out, and points that lie well inside
+the circle are rejected as occlusion edges (an occluder only ever removes ball pixels, so the true
+outline is the outermost one).  Fragments of one ball split by a rod in front of it are merged
+when their circles agree.  A blob is a ball when the fitted circle is supported by its outline
+along most of its visible arc (coverage) and is filled by red pixels (fill ratio); boxes and roofs
+fail one or both.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from aircatch.errors import FrameError
+from aircatch.messages import BallDetection
+
+# Outline points traced through the centres of the outermost mask pixels lie on average half a
+# pixel inside the edge where the mask changes; the fitted radius is corrected by this much.
+_OUTLINE_INSET_PX = 0.5
+
+
+@dataclass(frozen=True)
+class BallDetectorParams:
+    """Thresholds of the detector.  Hue is OpenCV's 0-179 scale, saturation and value 0-255.
+
+    Red straddles hue 0, so two bands are kept: [0, hue_low_max] and [hue_high_min, 179].
+    """
+
+    hue_low_max: int = 10
+    hue_high_min: int = 170
+    # High enough to reject brown ground and sand (S about 0.3-0.5), low enough for the shaded
+    # limb and the specular rim of a red ball.
+    sat_min: int = 120
+    val_min: int = 40
+    # Candidates are searched on an image downscaled by this integer factor (speed).
+    search_scale: int = 2
+    min_diameter_px: float = 4.0
+    max_diameter_px: float = 600.0
+    # Fraction of the visible arc that outline points must support, and fraction of the circle
+    # (inside the image) that red pixels must fill.  A square reaches about 0.5 and 0.64.
+    min_coverage: float = 0.7
+    min_fill: float = 0.75
+    # A circle is judged only if at least this fraction of its circumference is inside the image.
+    min_visible_arc: float = 0.3
+    # Outline points more than this fraction of the radius (at least 1 px) inside the circle are
+    # taken as occlusion edges.  It must exceed the off-axis elongation of a sphere's image
+    # (semi-axes differ by about 6% at the edge of a 43 deg field of view).
+    inside_tol: float = 0.1
+    max_candidates: int = 16
+    # Floor of the reported 1-sigma centre and diameter uncertainty (px).
+    sigma_floor_px: float = 0.25
+
+
+@dataclass(frozen=True)
+class _Circle:
+    cx: float  # px, in the mask's own coordinates
+    cy: float
+    radius: float  # px, outline radius corrected to the mask edge
+    score: float
+    coverage: float
+    fill: float
+    visible: float  # fraction of the circumference inside the mask
+    border_cut: bool
+    sigma_c: float  # px
+    sigma_r: float  # px
+
+
+def check_frame(image: object) -> np.ndarray:
+    """Return ``image`` as a C-contiguous (H, W, 3) uint8 array or raise FrameError."""
+    if image is None:
+        raise FrameError("frame is None")
+    if not isinstance(image, np.ndarray):
+        raise FrameError(f"frame must be a numpy array, got {type(image).__name__}")
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise FrameError(f"frame must be (H, W, 3) RGB, got shape {image.shape}")
+    if image.size == 0:
+        raise FrameError(f"frame is empty: shape {image.shape}")
+    if image.dtype != np.uint8:
+        nan = np.issubdtype(image.dtype, np.floating) and bool(np.isnan(image).any())
+        raise FrameError(f"frame must be uint8 RGB, got {image.dtype}" + (" holding NaN" if nan else ""))
+    return np.ascontiguousarray(image)
+
+
+class BallDetector:
+    """Finds red balls in RGB frames.  Stateless apart from its parameters.
+
+    Parameters
+    ----------
+    params : BallDetectorParams
+    """
+
+    def __init__(self, params: BallDetectorParams | None = None) -> None:
+        self.params = params or BallDetectorParams()
+        self._k3 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+
+    def detect(self, image: np.ndarray, t: float = 0.0,
+               roi: tuple[int, int, int, int] | None = None) -> list[BallDetection]:
+        """Balls in ``image``, best score first.
+
+        Parameters
+        ----------
+        image : (H, W, 3) uint8 ndarray, RGB.
+        t : time stamp of the image (s), copied into the detections.
+        roi : optional (x, y, w, h) in px; only this window is searched and its edges count as
+            the image border.  Parts outside the image are ignored.
+
+        Returns
+        -------
+        list of BallDetection in full-image pixel coordinates.
+        """
+        img = check_frame(image)
+        x0, y0, area = self._search_area(img, roi)
+        if area is None:
+            return []
+        found: list[_Circle] = []
+        for box in self._candidates(area):
+            bx, by, bw, bh = box
+            mask = self._mask(area[by:by + bh, bx:bx + bw], bw >= 12 and bh >= 12)
+            for c in _circles(mask, self.params, strict=True):
+                found.append(_shift(c, bx, by))
+        return [self._detection(c, t, x0, y0) for c in _suppress(found)]
+
+    def _search_area(self, img: np.ndarray, roi: tuple[int, int, int, int] | None
+                     ) -> tuple[int, int, np.ndarray | None]:
+        if roi is None:
+            return 0, 0, img
+        x, y, w, h = (int(round(a)) for a in roi)
+        if w <= 0 or h <= 0:
+            raise ValueError(f"roi must have a positive width and height, got {roi}")
+        xa, ya = max(x, 0), max(y, 0)
+        xb, yb = min(x + w, img.shape[1]), min(y + h, img.shape[0])
+        if xb - xa < 2 or yb - ya < 2:
+            return xa, ya, None
+        return xa, ya, img[ya:yb, xa:xb]
+
+    def _mask(self, rgb: np.ndarray, open_: bool) -> np.ndarray:
+        p = self.params
+        hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+        mask = cv2.inRange(hsv, (0, p.sat_min, p.val_min), (p.hue_low_max, 255, 255))
+        mask |= cv2.inRange(hsv, (p.hue_high_min, p.sat_min, p.val_min), (179, 255, 255))
+        # Close fills pixel-sized holes from noise and the thinnest occluders; open (only on
+        # windows big enough not to erase a small ball) removes speckle and hair-thin red lines.
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._k3)
+        if open_:
+            mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._k3)
+        return mask
+
+    def _candidates(self, area: np.ndarray) -> list[tuple[int, int, int, int]]:
+        """Full-resolution windows (x, y, w, h) around the circles of the downscaled mask."""
+        p = self.params
+        h, w = area.shape[:2]
+        s = p.search_scale if min(h, w) >= 32 * p.search_scale else 1
+        small = area if s == 1 else cv2.resize(area, (w // s, h // s), interpolation=cv2.INTER_AREA)
+        sx, sy = w / small.shape[1], h / small.shape[0]
+        circles = _circles(self._mask(small, False), p, strict=False, scale=s)
+        boxes = []
+        for c in sorted(circles, key=lambda c: -c.score)[:p.max_candidates]:
+            # The small-scale circle is coarse: leave room for its error and the morphology.
+            r = (c.radius + 2.0) * max(sx, sy) + max(3.0, 0.2 * c.radius * s)
+            ucx, ucy = (c.cx + 0.5) * sx - 0.5, (c.cy + 0.5) * sy - 0.5
+            xa, ya = max(int(ucx - r), 0), max(int(ucy - r), 0)
+            xb, yb = min(int(np.ceil(ucx + r)) + 1, w), min(int(np.ceil(ucy + r)) + 1, h)
+            if xb - xa >= 3 and yb - ya >= 3:
+                boxes.append((xa, ya, xb - xa, yb - ya))
+        return _merge_boxes(boxes)
+
+    def _detection(self, c: _Circle, t: float, x0: int, y0: int) -> BallDetection:
+        floor = self.params.sigma_floor_px
+        sc = float(np.hypot(floor, c.sigma_c))
+        return BallDetection(
+            t=t, u=c.cx + x0, v=c.cy + y0, diameter_px=2.0 * c.radius, score=c.score,
+            border_cut=c.border_cut, cov_uv=np.eye(2) * sc * sc,
+            diameter_sigma_px=2.0 * float(np.hypot(floor, c.sigma_r)))
+
+
+def _circles(mask: np.ndarray, p: BallDetectorParams, strict: bool, scale: int = 1) -> list[_Circle]:
+    """Ball-like circles of a binary mask.  ``strict=False`` is the candidate pass on a
+    downscaled mask: blobs too small to judge pass, and the thresholds are relaxed."""
+    h, w = mask.shape
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    d_min, d_max = p.min_diameter_px / scale, p.max_diameter_px / scale
+    frags = []
+    for cnt in contours:
+        pts = cnt[:, 0, :]
+        bw, bh = np.ptp(pts, axis=0) + 1
+        if max(bw, bh) < 0.5 * d_min or min(bw, bh) > d_max:
+            continue
+        on_edge = (pts[:, 0] == 0) | (pts[:, 1] == 0) | (pts[:, 0] == w - 1) | (pts[:, 1] == h - 1)
+        frags.append((cnt, pts[~on_edge].astype(np.float64), bool(on_edge.any())))
+    fits = [_robust_fit(f[1], p.inside_tol, strict) if len(f[1]) >= 6 else None for f in frags]
+    out = []
+    for group in _group(fits):
+        cnts = [frags[i][0] for i in group]
+        pts = np.concatenate([frags[i][1] for i in group])
+        cut = any(frags[i][2] for i in group)
+        if len(pts) < 6:
+            if not strict:  # too small to judge at this scale: let the full-resolution pass decide
+                (cx, cy), r = cv2.minEnclosingCircle(np.concatenate(cnts))
+                out.append(_Circle(cx, cy, r + _OUTLINE_INSET_PX, 0.0, 0.0, 0.0, 1.0, cut, 0.0, 0.0))
+            continue
+        fit = fits[group[0]] if len(group) == 1 else _robust_fit(pts, p.inside_tol, strict)
+        if fit is None:
+            continue
+        c = _judge(mask, cnts, pts, fit, cut, p)
+        d = 2 * c.radius
+        slack = 0.0 if strict else 0.1
+        if (d_min <= d <= d_max and c.visible >= p.min_visible_arc
+                and c.coverage >= p.min_coverage - slack and c.fill >= p.min_fill - slack):
+            out.append(c)
+    return out
+
+
+def _group(fits: list) -> list[list[int]]:
+    """Indices of fragments whose circles agree: one ball cut in pieces by a rod in front."""
+    parent = list(range(len(fits)))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    for i, a in enumerate(fits):
+        for j in range(i + 1, len(fits)):
+            b = fits[j]
+            if a is None or b is None:
+                continue
+            r = max(a[2], b[2])
+            if np.hypot(a[0] - b[0], a[1] - b[1]) < 0.2 * r and abs(a[2] - b[2]) < 0.2 * r:
+                parent[root(j)] = root(i)
+    groups: dict[int, list[int]] = {}
+    for i in range(len(fits)):
+        groups.setdefault(root(i), []).append(i)
+    return list(groups.values())
+
+
+def _kasa(pts: np.ndarray) -> tuple[float, float, float]:
+    """Algebraic least-squares circle (Kasa): x^2 + y^2 = 2 a x + 2 b y + c, R^2 = c + a^2 + b^2.
+    Written with 2x2 normal equations: numpy's lstsq costs more in overhead than this arithmetic."""
+    m = pts.mean(axis=0)
+    x, y = (pts - m).T
+    z = x * x + y * y
+    sxx, sxy, syy = x @ x, x @ y, y @ y
+    det = sxx * syy - sxy * sxy
+    if det <= 1e-9:
+        return float(m[0]), float(m[1]), 0.0
+    sxz, syz = x @ z, y @ z
+    a = 0.5 * (syy * sxz - sxy * syz) / det
+    b = 0.5 * (sxx * syz - sxy * sxz) / det
+    r = np.sqrt(max(z.mean() + a * a + b * b, 0.0))
+    return float(a + m[0]), float(b + m[1]), float(r)
+
+
+def _geometric(pts: np.ndarray, cx: float, cy: float, r: float) -> tuple[float, float, float]:
+    """Gauss-Newton on the geometric distance, from an algebraic start: the algebraic fit alone
+    shrinks circles fitted to short arcs."""
+    for _ in range(3):
+        dx, dy = pts[:, 0] - cx, pts[:, 1] - cy
+        rho = np.maximum(np.hypot(dx, dy), 1e-9)
+        J = np.column_stack([dx / rho, dy / rho, np.ones_like(rho)])
+        # (J'J) step = J' e,  e = rho - r: the residual each point would lose
+        JtJ = J.T @ J
+        if abs(np.linalg.det(JtJ)) < 1e-9:
+            break
+        step = np.linalg.solve(JtJ, J.T @ (rho - r))
+        cx, cy, r = cx + step[0], cy + step[1], r + step[2]
+    return float(cx), float(cy), float(abs(r))
+
+
+def _robust_fit(pts: np.ndarray, inside_tol: float, geometric: bool = True
+                ) -> tuple[float, float, float, np.ndarray] | None:
+    """Circle (cx, cy, r) fitted to the outermost outline, and the residuals of all points.
+    ``geometric=False`` stops at the algebraic fit (enough to find candidates)."""
+    sel = np.ones(len(pts), bool)
+    for _ in range(10):
+        cx, cy, r = _kasa(pts[sel])
+        res = np.hypot(pts[:, 0] - cx, pts[:, 1] - cy) - r
+        # Only points inside are dropped: occlusion and border chords are always inside the
+        # ball's outline, so a point outside is real outline that an early fit missed.
+        new = res > -max(1.0, inside_tol * r)
+        if new.sum() < 6:
+            return None
+        if np.array_equal(new, sel):
+            break
+        sel = new
+    if geometric:
+        cx, cy, r = _geometric(pts[sel], cx, cy, r)
+        res = np.hypot(pts[:, 0] - cx, pts[:, 1] - cy) - r
+    return cx, cy, r, res
+
+
+def _judge(mask: np.ndarray, cnts: list, pts: np.ndarray, fit: tuple, cut: bool,
+           p: BallDetectorParams) -> _Circle:
+    cx, cy, r, res = fit
+    h, w = mask.shape
+    tol = max(1.0, p.inside_tol * r)
+    inl = np.abs(res) <= tol
+    n_bins = int(np.clip(2 * np.pi * r / 3, 8, 72))
+    ang = np.arctan2(pts[inl, 1] - cy, pts[inl, 0] - cx)
+    hit = np.zeros(n_bins, bool)
+    hit[((ang + np.pi) / (2 * np.pi) * n_bins).astype(int) % n_bins] = True
+    centres = (np.arange(n_bins) + 0.5) / n_bins * 2 * np.pi - np.pi
+    bx, by = cx + r * np.cos(centres), cy + r * np.sin(centres)
+    # The outline can only be seen one pixel in from the mask edge (edge points were dropped).
+    vis = (bx >= 1) & (by >= 1) & (bx <= w - 2) & (by <= h - 2)
+    coverage = float((hit & vis).sum() / max(vis.sum(), 1))
+    radius = r + _OUTLINE_INSET_PX
+    fill = _fill_ratio(mask.shape, cnts, cx, cy, radius)
+    rms = float(np.sqrt(np.mean(res[inl] ** 2))) if inl.any() else radius
+    n = max(int(inl.sum()), 1)
+    visible = float(vis.mean())
+    # Centre and radius of an n-point fit scale as rms / sqrt(n); a partial arc constrains them
+    # less, hence the division by the visible fraction.
+    return _Circle(cx, cy, radius, coverage * fill, coverage, fill, visible, cut,
+                   float(np.sqrt(2.0 / n) * rms / max(visible, 1e-3)),
+                   float(np.sqrt(1.0 / n) * rms / max(visible, 1e-3)))
+
+
+def _fill_ratio(shape: tuple[int, int], cnts: list, cx: float, cy: float, radius: float) -> float:
+    """Fraction of the circle's pixels inside the mask window that the filled outlines cover."""
+    h, w = shape
+    xa, ya = max(int(cx - radius) - 1, 0), max(int(cy - radius) - 1, 0)
+    xb, yb = min(int(cx + radius) + 2, w), min(int(cy + radius) + 2, h)
+    if xb <= xa or yb <= ya:
+        return 0.0
+    blob = np.zeros((yb - ya, xb - xa), np.uint8)
+    # Filled outlines rather than the raw mask, so a specular highlight does not count as a hole.
+    cv2.drawContours(blob, cnts, -1, 255, cv2.FILLED, offset=(-xa, -ya))
+    # Pixels whose centre is inside the circle: the same rule that makes a pixel part of the mask
+    # (cv2.circle fills its outline pixels too, which inflates small discs by a third).
+    yy, xx = np.ogrid[ya - cy:yb - cy, xa - cx:xb - cx]
+    disc = (xx * xx + yy * yy <= radius * radius)
+    n = int(disc.sum())
+    return float(np.count_nonzero(blob[disc])) / n if n else 0.0
+
+
+def _shift(c: _Circle, dx: int, dy: int) -> _Circle:
+    return _Circle(c.cx + dx, c.cy + dy, c.radius, c.score, c.coverage, c.fill, c.visible,
+                   c.border_cut, c.sigma_c, c.sigma_r)
+
+
+def _merge_boxes(boxes: list[tuple[int, int, int, int]]) -> list[tuple[int, int, int, int]]:
+    """Union of overlapping windows, so that no ball is segmented twice or cut by a window."""
+    boxes = list(boxes)
+    merged = True
+    while merged:
+        merged = False
+        for i in range(len(boxes)):
+            for j in range(i + 1, len(boxes)):
+                ax, ay, aw, ah = boxes[i]
+                bx, by, bw, bh = boxes[j]
+                if ax < bx + bw and bx < ax + aw and ay < by + bh and by < ay + ah:
+                    x, y = min(ax, bx), min(ay, by)
+                    boxes[i] = (x, y, max(ax + aw, bx + bw) - x, max(ay + ah, by + bh) - y)
+                    del boxes[j]
+                    merged = True
+                    break
+            if merged:
+                break
+    return boxes
+
+
+def _suppress(circles: list[_Circle]) -> list[_Circle]:
+    """Best-first, dropping circles whose centre lies inside a better one's."""
+    kept: list[_Circle] = []
+    for c in sorted(circles, key=lambda c: -c.score):
+        if all(np.hypot(c.cx - k.cx, c.cy - k.cy) > 0.5 * max(c.radius, k.radius) for k in kept):
+            kept.append(c)
+    return kept

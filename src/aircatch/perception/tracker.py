@@ -1,0 +1,181 @@
+"""Kalman tracker of the ball in the image (the paper's "Kalman filter on image coordinates").
+
+State x = [u, v, d, du, dv, dd]: image position (px), apparent diameter (px) and their rates
+(px/s), constant-velocity model stepped at the camera rate.  The rates are the derivative terms
+x_i-dot and y_i-dot of eqs. 1-2, and dd gives r-dot of eq. 3 through the range model.
+
+filterpy's KalmanFilter fits: the model is linear, the state small, and its predict/update carry
+the textbook equations; F and Q are rebuilt each step because dt follows the frame times.  The
+association gate is computed here from its prior covariance, because filterpy only exposes the
+Mahalanobis distance after an update, when it is too late to reject the measurement.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+from scipy.stats import chi2
+
+from aircatch.errors import InvalidStateError
+from aircatch.messages import BallDetection, BallTrack, TrackState
+
+_H = np.hstack([np.eye(3), np.zeros((3, 3))])
+
+
+@dataclass(frozen=True)
+class BallTrackerParams:
+    """Noise, gating and life-cycle settings of the ball tracker."""
+
+    # Square roots of the white-noise acceleration spectral densities (px/s^2 per sqrt(Hz)):
+    # a yawing UAV swings the ball across the image at several hundred px/s^2.
+    accel_noise_uv: float = 150.0
+    accel_noise_d: float = 30.0
+    # Floor of the measurement 1-sigma (px): detector sigmas do not include rendering and
+    # modelling errors.
+    meas_sigma_floor_px: float = 0.5
+    # 1-sigma of the rates of a new track (px/s): it starts at rest but may be moving fast.
+    init_rate_sigma_uv: float = 300.0
+    init_rate_sigma_d: float = 30.0
+    # Chi-square probability (3 dof) of the association gate; wider when coasting, so that the
+    # ball re-entering the view is taken back even off its predicted path.
+    gate_prob: float = 0.999
+    coast_gate_prob: float = 0.99999
+    confirm_hits: int = 3
+    # A tentative track is dropped after this many consecutive misses.
+    tentative_max_misses: int = 1
+    # A confirmed track coasts this long without detections before it is lost (s).
+    coast_time_s: float = 2.5
+    # The predicted diameter is kept above this (px): a shrinking ball out of view must not
+    # reach a zero or negative size.
+    min_diameter_px: float = 1.0
+
+
+class BallTracker:
+    """Single-ball tracker: one track at a time, keeping its id through coasting.
+
+    Parameters
+    ----------
+    params : BallTrackerParams
+    """
+
+    def __init__(self, params: BallTrackerParams | None = None) -> None:
+        self.params = params or BallTrackerParams()
+        self._gate = chi2.ppf(self.params.gate_prob, 3)
+        self._coast_gate = chi2.ppf(self.params.coast_gate_prob, 3)
+        self._kf: KalmanFilter | None = None
+        self._t: float | None = None
+        self._next_id = 1
+        self._id = 0
+        self._state = TrackState.TENTATIVE
+        self._hits = 0
+        self._misses = 0
+        self._t_seen = 0.0
+
+    def step(self, t: float, detections: list[BallDetection]) -> BallTrack | None:
+        """Advance to time ``t`` (s) with the detections of that frame.
+
+        Returns
+        -------
+        The track after this frame, or None when there is none.  A track that has just become
+        LOST is returned once, then dropped.
+        """
+        if self._t is not None and t <= self._t:
+            raise InvalidStateError(f"tracker time must increase: got t={t} after t={self._t}")
+        dt = None if self._t is None else t - self._t
+        self._t = t
+        if self._kf is None:
+            return self._start(t, detections)
+        self._predict(dt)
+        det = self._associate(detections)
+        if det is not None:
+            self._update(det)
+            self._hits += 1
+            self._misses = 0
+            self._t_seen = t
+            if self._state is not TrackState.TENTATIVE or self._hits >= self.params.confirm_hits:
+                self._state = TrackState.CONFIRMED
+            return self._track(t)
+        self._misses += 1
+        if self._state is TrackState.TENTATIVE:
+            if self._misses > self.params.tentative_max_misses:
+                self._kf = None
+                return self._start(t, detections)
+            return self._track(t)
+        if t - self._t_seen > self.params.coast_time_s:
+            self._state = TrackState.LOST
+            track = self._track(t)
+            self._kf = None
+            return track
+        self._state = TrackState.COASTING
+        return self._track(t)
+
+    def _start(self, t: float, detections: list[BallDetection]) -> BallTrack | None:
+        if not detections:
+            return None
+        det = max(detections, key=lambda d: d.score)
+        p = self.params
+        kf = KalmanFilter(dim_x=6, dim_z=3)
+        kf.x = np.array([det.u, det.v, det.diameter_px, 0.0, 0.0, 0.0])
+        kf.P = np.zeros((6, 6))
+        kf.P[:3, :3] = self._R(det)
+        kf.P[3:, 3:] = np.diag([p.init_rate_sigma_uv, p.init_rate_sigma_uv, p.init_rate_sigma_d]) ** 2
+        kf.H = _H.copy()
+        self._kf = kf
+        self._id = self._next_id
+        self._next_id += 1
+        self._state = TrackState.TENTATIVE
+        self._hits, self._misses, self._t_seen = 1, 0, t
+        if p.confirm_hits <= 1:
+            self._state = TrackState.CONFIRMED
+        return self._track(t)
+
+    def _predict(self, dt: float) -> None:
+        kf, p = self._kf, self.params
+        F = np.eye(6)
+        F[:3, 3:] = np.eye(3) * dt
+        # Continuous white-noise acceleration, integrated over dt: per axis
+        # q [[dt^3/3, dt^2/2], [dt^2/2, dt]]
+        q = np.array([p.accel_noise_uv, p.accel_noise_uv, p.accel_noise_d]) ** 2
+        Q = np.zeros((6, 6))
+        Q[:3, :3] = np.diag(q * dt ** 3 / 3)
+        Q[:3, 3:] = Q[3:, :3] = np.diag(q * dt ** 2 / 2)
+        Q[3:, 3:] = np.diag(q * dt)
+        # x = F x ;  P = F P F' + Q
+        kf.predict(F=F, Q=Q)
+        if kf.x[2] < p.min_diameter_px:
+            kf.x[2] = p.min_diameter_px
+            kf.x[5] = max(kf.x[5], 0.0)
+
+    def _R(self, det: BallDetection) -> np.ndarray:
+        floor2 = self.params.meas_sigma_floor_px ** 2
+        R = np.zeros((3, 3))
+        R[:2, :2] = det.cov_uv + np.eye(2) * floor2
+        R[2, 2] = det.diameter_sigma_px ** 2 + floor2
+        return R
+
+    def _associate(self, detections: list[BallDetection]) -> BallDetection | None:
+        """Nearest detection in Mahalanobis distance inside the chi-square gate."""
+        kf = self._kf
+        gate = self._coast_gate if self._state is TrackState.COASTING else self._gate
+        best, best_m2 = None, gate
+        HPH = _H @ kf.P @ _H.T
+        for det in detections:
+            # y = z - H x ;  S = H P H' + R ;  m^2 = y' S^-1 y
+            y = np.array([det.u, det.v, det.diameter_px]) - _H @ kf.x
+            m2 = float(y @ np.linalg.solve(HPH + self._R(det), y))
+            if m2 <= best_m2:
+                best, best_m2 = det, m2
+        return best
+
+    def _update(self, det: BallDetection) -> None:
+        # K = P H' S^-1 ;  x = x + K y ;  P = (I - K H) P (I - K H)' + K R K' (Joseph form)
+        self._kf.update(np.array([det.u, det.v, det.diameter_px]), R=self._R(det))
+
+    def _track(self, t: float) -> BallTrack:
+        x = self._kf.x
+        return BallTrack(t=t, track_id=self._id, state=self._state,
+                         u=float(x[0]), v=float(x[1]), d=float(x[2]),
+                         du=float(x[3]), dv=float(x[4]), dd=float(x[5]),
+                         covariance=self._kf.P.copy(), time_since_seen=t - self._t_seen)

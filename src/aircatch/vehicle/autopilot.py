@@ -1,0 +1,134 @@
+"""The simulated autopilot: ArduCopter GUIDED-mode behaviour over the cascaded controller.
+
+Mode logic as ArduCopter documents it for GUIDED: velocity set-points are body-frame (forward,
+right, down in MAVLink; forward, left, up here) in the heading frame, position set-points are
+held, a velocity stream that stops for ``setpoint_timeout_s`` (3 s) brings the vehicle to a stop,
+take-off climbs to an altitude, LAND descends and disarms when the land detector fires.
+"""
+
+from __future__ import annotations
+
+import math
+
+from aircatch.config.models import AirframeConfig, AutopilotConfig
+from aircatch.control.multirotor import ControlTarget, MultirotorController
+from aircatch.errors import InvalidStateError
+from aircatch.geometry.rotations import wrap_angle
+from aircatch.messages import BodyVelocityCommand, PositionCommand
+from aircatch.vehicle.interface import FlightMode
+
+# ArduCopter's land detector: descending commanded, no climb for this long.
+_LAND_DETECT_S = 1.0
+
+
+class Autopilot:
+    """Mode logic and set-point handling; :meth:`update` gives rotor thrusts each control tick.
+
+    Parameters
+    ----------
+    airframe, config : the vehicle and its autopilot settings.
+    dt : control period (s).
+    """
+
+    def __init__(self, airframe: AirframeConfig, config: AutopilotConfig, dt: float) -> None:
+        self.cfg = config
+        self.dt = dt
+        self.ctrl = MultirotorController(airframe, config, dt)
+        self.mode = FlightMode.DISARMED
+        self._v_B = (0.0, 0.0, 0.0)
+        self._yaw_rate = 0.0
+        self._yaw_rate_shaped = 0.0
+        self._yaw_target = 0.0
+        self._p_target: tuple[float, float, float] | None = None
+        self._last_setpoint_t = -math.inf
+        self._takeoff_alt = 0.0
+        self._land_timer = 0.0
+        self._t = 0.0
+
+    # ----------------------------------------------------------------------------- commands
+    def arm_and_takeoff(self, t: float, p, yaw: float, altitude_m: float) -> None:
+        if not math.isfinite(altitude_m) or altitude_m <= 0:
+            raise InvalidStateError(f"take-off altitude must be a positive number, got {altitude_m}")
+        self.ctrl.reset()
+        self.mode = FlightMode.TAKEOFF
+        self._p_target = (p[0], p[1], p[2] + altitude_m)
+        self._takeoff_alt = p[2] + altitude_m
+        self._yaw_target = yaw
+
+    def body_velocity(self, cmd: BodyVelocityCommand, yaw: float) -> bool:
+        """Accept a velocity set-point; refused (False) unless flying in GUIDED."""
+        if not self._flying():
+            return False
+        v = cmd.v_B
+        self._v_B = (float(v[0]), float(v[1]), float(v[2]))
+        wmax = math.radians(self.cfg.max_yaw_rate_deg_s)
+        self._yaw_rate = max(-wmax, min(wmax, float(cmd.yaw_rate)))
+        if self.mode != FlightMode.GUIDED_VELOCITY:
+            self._yaw_target = yaw
+            self._yaw_rate_shaped = 0.0
+        self.mode = FlightMode.GUIDED_VELOCITY
+        self._last_setpoint_t = cmd.t
+        return True
+
+    def position(self, cmd: PositionCommand, yaw: float) -> bool:
+        if not self._flying():
+            return False
+        self._p_target = tuple(float(x) for x in cmd.p_W)
+        self._yaw_target = yaw if cmd.yaw is None else float(cmd.yaw)
+        self.mode = FlightMode.GUIDED_POSITION
+        return True
+
+    def hold(self, p, yaw: float) -> None:
+        if self._flying():
+            self._p_target = (p[0], p[1], p[2])
+            self._yaw_target = yaw
+            self.mode = FlightMode.HOLD
+
+    def land(self) -> None:
+        if self._flying() or self.mode == FlightMode.TAKEOFF:
+            self.mode = FlightMode.LAND
+            self._land_timer = 0.0
+            self._p_target = None
+
+    def _flying(self) -> bool:
+        return self.mode in (FlightMode.TAKEOFF, FlightMode.GUIDED_VELOCITY,
+                             FlightMode.GUIDED_POSITION, FlightMode.HOLD)
+
+    # ------------------------------------------------------------------------------- update
+    def update(self, t: float, p, v, R, omega, yaw: float) -> tuple[float, float, float, float]:
+        """Rotor thrusts (N) for this tick from the estimated state."""
+        self._t = t
+        mode = self.mode
+        if mode in (FlightMode.DISARMED, FlightMode.LANDED):
+            return (0.0, 0.0, 0.0, 0.0)
+        if mode == FlightMode.GUIDED_VELOCITY and t - self._last_setpoint_t > self.cfg.setpoint_timeout_s:
+            self.hold(p, yaw)
+            mode = self.mode
+        if mode == FlightMode.TAKEOFF and p[2] > self._takeoff_alt - 0.1:
+            self.hold((p[0], p[1], self._takeoff_alt), self._yaw_target)
+            mode = self.mode
+        if mode == FlightMode.GUIDED_VELOCITY:
+            step = math.radians(self.cfg.yaw_accel_max_deg_s2) * self.dt
+            self._yaw_rate_shaped += max(-step, min(step, self._yaw_rate - self._yaw_rate_shaped))
+            self._yaw_target = wrap_angle(self._yaw_target + self._yaw_rate_shaped * self.dt)
+            # Heading frame: forward and left rotate with yaw only, up stays up.
+            c, s = math.cos(yaw), math.sin(yaw)
+            fx, fy, fz = self._v_B
+            target = ControlTarget(v_W=(c * fx - s * fy, s * fx + c * fy, fz), yaw=self._yaw_target,
+                                   yaw_rate_ff=self._yaw_rate_shaped)
+        elif mode == FlightMode.TAKEOFF:
+            pt = self._p_target
+            climb = min(self.cfg.takeoff_speed_mps, self.cfg.pos_z_p * (pt[2] - p[2]))
+            target = ControlTarget(v_W=(0.0, 0.0, climb), yaw=self._yaw_target, p_W=(pt[0], pt[1], p[2]))
+        elif mode == FlightMode.LAND:
+            target = ControlTarget(v_W=(0.0, 0.0, -self.cfg.land_speed_mps), yaw=self._yaw_target)
+            if v[2] > -0.1 * self.cfg.land_speed_mps:
+                self._land_timer += self.dt
+            else:
+                self._land_timer = 0.0
+            if self._land_timer > _LAND_DETECT_S:
+                self.mode = FlightMode.LANDED
+                return (0.0, 0.0, 0.0, 0.0)
+        else:
+            target = ControlTarget(v_W=(0.0, 0.0, 0.0), yaw=self._yaw_target, p_W=self._p_target)
+        return self.ctrl.update(target, p, v, R, omega)

@@ -1,0 +1,85 @@
+"""The simulated vehicle: the :class:`Vehicle` interface over the simulated world and autopilot."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from aircatch.config.models import UavConfig
+from aircatch.messages import BodyVelocityCommand, PositionCommand, VehicleState
+from aircatch.sensors.lidar import Lidar
+from aircatch.sensors.own_state import OwnStateSensor, to_vehicle_state
+from aircatch.vehicle.autopilot import Autopilot
+from aircatch.vehicle.interface import FlightMode, Vehicle
+from aircatch.world.world import World
+
+
+class SimVehicle(Vehicle):
+    """One of our UAVs in the simulated world.  :meth:`control_tick` runs the autopilot once and
+    must be called every control period, before :meth:`World.step`."""
+
+    def __init__(self, world: World, cfg: UavConfig, rng: np.random.Generator) -> None:
+        self.world = world
+        self.cfg = cfg
+        self.name = cfg.name
+        self.autopilot = Autopilot(cfg.airframe, cfg.autopilot, world.dt_control)
+        self._sensor = OwnStateSensor(cfg.sensors, rng)
+        self._lidar = Lidar(cfg.sensors, rng)
+        self._est = None
+        self._measure()
+
+    def _measure(self) -> None:
+        s = self.world.body_state(self.name)
+        self._est = self._sensor.measure(s.p, s.v, s.q, s.omega)
+
+    def _yaw(self) -> float:
+        w, x, y, z = self._est[2]
+        return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+    def control_tick(self) -> None:
+        self._measure()
+        p, v, q, omega = self._est
+        w, x, y, z = q
+        R = (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+             2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+             2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+        yaw = math.atan2(R[3], R[0])
+        self.world.set_rotor_thrusts(self.name, self.autopilot.update(self.world.t, p, v, R, omega, yaw))
+
+    # ------------------------------------------------------------------- Vehicle interface
+    def state(self) -> VehicleState:
+        p, v, q, omega = self._est
+        return to_vehicle_state(self.world.t, p, v, q, omega,
+                                armed=self.autopilot.mode not in (FlightMode.DISARMED, FlightMode.LANDED))
+
+    def mode(self) -> FlightMode:
+        return self.autopilot.mode
+
+    def arm_and_takeoff(self, altitude_m: float) -> None:
+        self.autopilot.arm_and_takeoff(self.world.t, self._est[0], self._yaw(), altitude_m)
+
+    def send_body_velocity(self, cmd: BodyVelocityCommand) -> None:
+        self.autopilot.body_velocity(cmd, self._yaw())
+
+    def send_position(self, cmd: PositionCommand) -> None:
+        self.autopilot.position(cmd, self._yaw())
+
+    def hold(self) -> None:
+        self.autopilot.hold(self._est[0], self._yaw())
+
+    def land(self) -> None:
+        self.autopilot.land()
+
+    def lidar_altitude(self) -> float:
+        return self._lidar.measure(self.world.lidar_range(self.name))
+
+    def set_arm_extension(self, extension_m: float) -> None:
+        if not self.world.has_arm(self.name):
+            super().set_arm_extension(extension_m)
+        self.world.set_arm_extension(self.name, extension_m)
+
+    def grab_switch(self) -> bool:
+        if not self.world.has_arm(self.name):
+            return super().grab_switch()
+        return self.world.grab_switch(self.name)

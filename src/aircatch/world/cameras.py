@@ -1,0 +1,98 @@
+"""The UAVs' cameras in the simulated world: intrinsics, pose, exact projection and rendering by
+MuJoCo's own renderer (headless EGL; Mesa renders on the CPU where there is no GPU)."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from aircatch.errors import WorldError
+from aircatch.geometry.pinhole import intrinsics_from_fovy, project
+from aircatch.messages import CameraFrame, CameraIntrinsics
+from aircatch.world.mjcf import CHASE_CAMERA
+from aircatch.world.world import World
+
+# MuJoCo cameras look along -z with y up; OpenCV's axes are those turned by pi about x.
+_MJ_TO_CV = np.diag([1.0, -1.0, -1.0])
+
+
+class CameraRig:
+    """All cameras of a world, plus the chase view used for videos.
+
+    Renderers are created on first use, one per image size, and shared by the cameras of
+    that size: an OpenGL context costs far more than a frame.
+    """
+
+    def __init__(self, world: World) -> None:
+        self.world = world
+        sc = world.scenario
+        self._intr: dict[str, CameraIntrinsics] = {}
+        for u in sc.uavs:
+            for c in u.cameras:
+                self._intr[c.name] = intrinsics_from_fovy(c.width, c.height, c.fovy_deg)
+        self._intr[CHASE_CAMERA] = intrinsics_from_fovy(sc.render.chase_width, sc.render.chase_height, 50.0)
+        self._ids = {n: self._cam_id(n) for n in self._intr}
+        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._scene_option = mujoco.MjvOption()
+
+    def _cam_id(self, name: str) -> int:
+        i = mujoco.mj_name2id(self.world.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+        if i < 0:
+            raise WorldError(f"the world has no camera named {name!r}")
+        return int(i)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """UAV cameras (the chase view is not one of them)."""
+        return tuple(n for n in self._intr if n != CHASE_CAMERA)
+
+    def intrinsics(self, name: str) -> CameraIntrinsics:
+        try:
+            return self._intr[name]
+        except KeyError:
+            raise WorldError(f"no camera named {name!r}; have {sorted(self._intr)}") from None
+
+    def pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(R_WC (3, 3) with OpenCV camera axes, p_W (3,)) of a camera now.  For MuJoCo's
+        ``targetbody`` chase camera the pose is only known after a render."""
+        i = self._ids[name] if name in self._ids else self._cam_id(name)
+        d = self.world.data
+        if name != CHASE_CAMERA:
+            # cam_xpos/cam_xmat are from the last kinematics pass; recompute them so the pose
+            # is that of the current state, not of one physics step ago.
+            mujoco.mj_kinematics(self.world.model, d)
+            mujoco.mj_camlight(self.world.model, d)
+        return d.cam_xmat[i].reshape(3, 3) @ _MJ_TO_CV, d.cam_xpos[i].copy()
+
+    def project(self, name: str, p_W: np.ndarray) -> np.ndarray:
+        """Exact (u, v, depth) of world point(s) in camera ``name`` (see geometry.pinhole)."""
+        R, p = self.pose(name)
+        return project(self.intrinsics(name), R, p, p_W)
+
+    def render(self, name: str) -> CameraFrame:
+        """Render camera ``name`` at the world's current state."""
+        K = self.intrinsics(name)
+        key = (K.height, K.width)
+        r = self._renderers.get(key)
+        if r is None:
+            r = self._renderers[key] = mujoco.Renderer(self.world.model, K.height, K.width)
+        R, p = self.pose(name)
+        r.update_scene(self.world.data, camera=self._ids[name], scene_option=self._scene_option)
+        image = r.render()
+        if name == CHASE_CAMERA:
+            R, p = self.pose(name)
+        return CameraFrame(t=self.world.t, camera=name, image=image, intrinsics=K, R_WC=R, p_W=p)
+
+    def close(self) -> None:
+        for r in self._renderers.values():
+            r.close()
+        self._renderers.clear()
+
+    def sees(self, name: str, p_W: np.ndarray, margin_px: float = 0.0) -> bool:
+        """Is world point p_W in front of camera ``name`` and inside its image?"""
+        u, v, z = self.project(name, p_W)
+        K = self.intrinsics(name)
+        return bool(z > 0 and -margin_px <= u <= K.width - 1 + margin_px
+                    and -margin_px <= v <= K.height - 1 + margin_px and math.isfinite(u))

@@ -1,0 +1,385 @@
+"""The simulated world: MuJoCo physics of our UAVs, the target drone with its rod and ball, wind,
+drag, the ball's release and the events, behind named, meaning-level accessors.
+
+Only this package imports MuJoCo.  One call of :meth:`World.step` advances one control period
+(``physics_rate_hz / control_rate_hz`` physics steps); motor and arm commands written between two
+calls act over the whole period, as a flight controller's outputs do.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from aircatch.config.models import Role, Scenario
+from aircatch.control.multirotor import ControlTarget, MultirotorController
+from aircatch.errors import InvalidStateError, WorldError
+from aircatch.messages import Event, EventKind
+from aircatch.world import aero
+from aircatch.world.mjcf import BALL, BALL_ATTACH, build_mjcf
+from aircatch.world.target_pattern import make_pattern
+from aircatch.world.wind import WindField
+
+# Owners of geoms, for classifying contacts.
+_GROUND, _OBJECT, _TARGET, _ROD, _BALL = 0, 1, 2, 3, 4
+_FIRST_UAV = 5
+
+
+@dataclass(frozen=True)
+class BodyState:
+    """Kinematic state of a free body as plain floats (the autopilot's fast path).
+
+    ``p`` world position (m), ``v`` world velocity (m/s), ``R`` R_WB row-major (9,), ``omega``
+    body-frame angular rates (rad/s), ``q`` quaternion (w, x, y, z).
+    """
+
+    p: tuple[float, float, float]
+    v: tuple[float, float, float]
+    q: tuple[float, float, float, float]
+    R: tuple[float, ...]
+    omega: tuple[float, float, float]
+
+
+def _quat_R(q) -> tuple[float, ...]:
+    w, x, y, z = q
+    return (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+
+
+class World:
+    """MuJoCo world of a scenario.
+
+    Parameters
+    ----------
+    scenario : the validated scenario.
+    rng : the generator for the world's randomness (turbulence, gusts).
+    """
+
+    def __init__(self, scenario: Scenario, rng: np.random.Generator) -> None:
+        self.scenario = scenario
+        xml, self.layout = build_mjcf(scenario)
+        self.xml = xml
+        self.model = mujoco.MjModel.from_xml_string(xml)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.dt_physics = float(m.opt.timestep)
+        self.substeps = int(round(scenario.sim.physics_rate_hz / scenario.sim.control_rate_hz))
+        self.dt_control = self.dt_physics * self.substeps
+        self._air_every = int(round(scenario.sim.control_rate_hz / scenario.sim.air_rate_hz))
+        self._tick = 0
+        self.uav_names = tuple(u.name for u in scenario.uavs)
+        self._uav_cfg = {u.name: u for u in scenario.uavs}
+        self.target_name = scenario.target.name
+        self._free = {}
+        for name in self.uav_names + (self.target_name, BALL):
+            jid = self._id(mujoco.mjtObj.mjOBJ_JOINT, f"{name}_free")
+            self._free[name] = (int(m.jnt_qposadr[jid]), int(m.jnt_dofadr[jid]),
+                                self._id(mujoco.mjtObj.mjOBJ_BODY, name))
+        self._motors = {name: np.array([self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, f"{name}_motor{i}")
+                                        for i in range(4)])
+                        for name in self.uav_names + (self.target_name,)}
+        self._arm = {}
+        for u in scenario.uavs:
+            if u.manipulator is not None:
+                self._arm[u.name] = dict(
+                    act=self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, f"{u.name}_arm_drive"),
+                    qadr=int(m.jnt_qposadr[self._id(mujoco.mjtObj.mjOBJ_JOINT, f"{u.name}_arm_slide")]),
+                    ee=self._id(mujoco.mjtObj.mjOBJ_BODY, f"{u.name}_ee"),
+                    cfg=u.manipulator, target=0.0)
+        self._rod_body = self._id(mujoco.mjtObj.mjOBJ_BODY, f"{self.target_name}_rod")
+        self._eq_ball = self._id(mujoco.mjtObj.mjOBJ_EQUALITY, BALL_ATTACH)
+        self._owner = self._geom_owners()
+        self._n_owner = _FIRST_UAV + len(self.uav_names)
+
+        tg = scenario.target
+        self._pattern = make_pattern(tg.pattern)
+        self._target_ctrl = MultirotorController(tg.airframe, tg.autopilot, self.dt_control)
+        # One turbulence stream per airframe; the rod and ball share the target's.
+        self._wind = WindField(scenario.wind, len(self.uav_names) + 1, self.dt_control, rng)
+        self._air_W = np.tile(self._wind.mean_W, (len(self.uav_names) + 1, 1))
+
+        self.events: list[Event] = []
+        mujoco.mj_forward(m, self.data)
+        # Contacts present at the start (UAVs standing on the ground) are not events.
+        self._touching: set[int] = set(self._contact_codes())
+        self._switch_closed = {name: False for name in self._arm}
+        self._outside = {name: False for name in self.uav_names}
+        self.ball_attached = True
+
+    # ------------------------------------------------------------------ construction helpers
+    def _id(self, kind, name: str) -> int:
+        i = mujoco.mj_name2id(self.model, kind, name)
+        if i < 0:
+            raise WorldError(f"the world has no {kind.name[6:].lower()} named {name!r}")
+        return int(i)
+
+    def _geom_owners(self) -> np.ndarray:
+        m = self.model
+        body_owner = np.full(m.nbody, _OBJECT, dtype=np.int64)
+        uav_index = {n: _FIRST_UAV + i for i, n in enumerate(self.uav_names)}
+        for b in range(m.nbody):
+            root = b
+            while m.body_parentid[root] != 0:
+                root = int(m.body_parentid[root])
+            rname = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, root)
+            if rname in uav_index:
+                body_owner[b] = uav_index[rname]
+            elif rname == self.target_name:
+                body_owner[b] = _ROD if b == self._rod_body else _TARGET
+            elif rname == BALL:
+                body_owner[b] = _BALL
+        owner = body_owner[m.geom_bodyid].copy()
+        owner[self._id(mujoco.mjtObj.mjOBJ_GEOM, "ground")] = _GROUND
+        return owner
+
+    # ------------------------------------------------------------------------------ accessors
+    @property
+    def t(self) -> float:
+        return float(self.data.time)
+
+    def body_state(self, name: str) -> BodyState:
+        """State of a free body: a UAV, the target drone or the ball."""
+        try:
+            qa, va, _ = self._free[name]
+        except KeyError:
+            raise WorldError(f"no free body named {name!r}; have {sorted(self._free)}") from None
+        qp = self.data.qpos[qa:qa + 7].tolist()
+        qv = self.data.qvel[va:va + 6].tolist()
+        q = tuple(qp[3:])
+        return BodyState(tuple(qp[:3]), tuple(qv[:3]), q, _quat_R(q), tuple(qv[3:]))
+
+    def pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(p_W (3,), R_WB (3, 3)) of a named free body."""
+        s = self.body_state(name)
+        return np.array(s.p), np.array(s.R).reshape(3, 3)
+
+    def ball_position(self) -> np.ndarray:
+        """Centre of the ball (m, world)."""
+        return np.array(self.body_state(BALL).p)
+
+    def rod_pivot(self) -> np.ndarray:
+        """Top of the rod, where it hangs from the target drone (m, world)."""
+        return self.data.xpos[self._rod_body].copy()
+
+    def rotor_thrusts(self, name: str) -> np.ndarray:
+        """Actual (lagged) thrust of each rotor (N)."""
+        return self.data.actuator_force[self._motors[name]].copy()
+
+    def set_rotor_thrusts(self, name: str, thrusts) -> None:
+        """Command the four rotors of UAV ``name`` (N); held until the next command."""
+        if name == self.target_name or name not in self._motors:
+            raise WorldError(f"no UAV named {name!r}")
+        if not all(math.isfinite(x) for x in thrusts):
+            raise InvalidStateError(f"rotor thrust command for {name} is not finite: {thrusts}")
+        self.data.ctrl[self._motors[name]] = thrusts
+
+    def has_arm(self, name: str) -> bool:
+        return name in self._arm
+
+    def set_arm_extension(self, name: str, extension_m: float) -> None:
+        """Target extension of the arm (m, 0 = retracted); the rack moves at its rated speed."""
+        arm = self._arm.get(name)
+        if arm is None:
+            raise WorldError(f"UAV {name!r} has no manipulator")
+        if not math.isfinite(extension_m):
+            raise InvalidStateError(f"arm extension for {name} is not finite")
+        arm["target"] = min(max(extension_m, 0.0), arm["cfg"].stroke_m)
+
+    def arm_extension(self, name: str) -> float:
+        return float(self.data.qpos[self._arm[name]["qadr"]])
+
+    def ee_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """(p_W, R_WE) of the end effector (ring centre; x along the basket axis, out of it)."""
+        b = self._arm[name]["ee"]
+        return self.data.xpos[b].copy(), self.data.xmat[b].reshape(3, 3).copy()
+
+    def grab_switch(self, name: str) -> bool:
+        """The basket's proximity switches: closed when the ball lies in the basket."""
+        arm = self._arm.get(name)
+        if arm is None:
+            raise WorldError(f"UAV {name!r} has no grab switch")
+        cfg = arm["cfg"]
+        p_e, R_e = self.ee_pose(name)
+        b = R_e.T @ (self.ball_position() - p_e)
+        r = self.scenario.target.rod.ball_diameter_m / 2
+        base = -cfg.basket_depth_m + 0.008
+        gap = b[0] - r - base
+        return bool(-0.01 <= gap <= cfg.switch_gap_m and math.hypot(b[1], b[2]) <= cfg.ring_inner_radius_m)
+
+    def lidar_range(self, name: str) -> float:
+        """Distance (m) along the body's -z axis to the first thing below, inf if none."""
+        s = self.body_state(name)
+        direction = np.array([-s.R[2], -s.R[5], -s.R[8]])
+        geomid = np.zeros(1, dtype=np.int32)
+        dist = mujoco.mj_ray(self.model, self.data, np.array(s.p), direction, None, 1,
+                             self._free[name][2], geomid)
+        return float(dist) if dist >= 0 else math.inf
+
+    def air_velocity(self, name: str) -> np.ndarray:
+        """Wind (mean + turbulence + gust) acting on a UAV or the target group (m/s, world)."""
+        i = self.uav_names.index(name) if name in self.uav_names else len(self.uav_names)
+        return self._air_W[i].copy()
+
+    @property
+    def wind_mean_W(self) -> np.ndarray:
+        return self._wind.mean_W
+
+    # ----------------------------------------------------------------------------- stepping
+    def step(self) -> None:
+        """Advance one control period."""
+        self._fly_target()
+        self._drive_arms()
+        slow = self._tick % self._air_every == 0
+        self._tick += 1
+        if slow:
+            self._apply_air()
+        m, d = self.model, self.data
+        if self._interacting():
+            for _ in range(self.substeps):
+                mujoco.mj_step(m, d)
+                if self.ball_attached:
+                    self._check_release()
+                if d.ncon or self._touching:
+                    self._check_contacts()
+        else:
+            # Nothing within reach: no contact can start and end, nor a pull build up, inside
+            # one control period, so checking after the batch sees every event.
+            mujoco.mj_step(m, d, nstep=self.substeps)
+            if self.ball_attached:
+                self._check_release()
+            if d.ncon or self._touching:
+                self._check_contacts()
+        if not math.isfinite(float(d.qacc.sum())):
+            raise InvalidStateError(f"physics diverged at t={self.t:.3f} s")
+        if slow:
+            self._check_geofence()
+            self._check_switches()
+
+    def _interacting(self) -> bool:
+        """Is any UAV near the target group, another UAV or the ground?"""
+        d = self.data
+        r2 = self.scenario.sim.interaction_radius_m ** 2
+        rod = self.scenario.target.rod.rod_length_m
+        tq = self._free[self.target_name][0]
+        tx, ty, tz = d.qpos[tq:tq + 3].tolist()
+        ps = [d.qpos[self._free[n][0]:self._free[n][0] + 3].tolist() for n in self.uav_names]
+        for i, (x, y, z) in enumerate(ps):
+            if z < 1.5:
+                return True
+            # Distance to the segment from the target down to the ball, approximated by the
+            # vertical segment of the rod's length (the rod swings by much less than r).
+            dz = min(max(z, tz - rod - 0.2), tz) - z
+            if (x - tx) ** 2 + (y - ty) ** 2 + dz * dz < r2:
+                return True
+            for x2, y2, z2 in ps[i + 1:]:
+                if (x - x2) ** 2 + (y - y2) ** 2 + (z - z2) ** 2 < 4.0:
+                    return True
+        return False
+
+    def _fly_target(self) -> None:
+        s = self.body_state(self.target_name)
+        p_ref, v_ref = self._pattern.reference(self.t + self.dt_control)
+        target = ControlTarget(v_W=tuple(v_ref), yaw=self._pattern.heading, p_W=tuple(p_ref))
+        self.data.ctrl[self._motors[self.target_name]] = self._target_ctrl.update(target, s.p, s.v, s.R, s.omega)
+
+    def _drive_arms(self) -> None:
+        for arm in self._arm.values():
+            cur = self.data.ctrl[arm["act"]]
+            step = arm["cfg"].speed_mps * self.dt_control
+            self.data.ctrl[arm["act"]] = cur + max(-step, min(step, arm["target"] - cur))
+
+    def _apply_air(self) -> None:
+        d = self.data
+        names = self.uav_names + (self.target_name,)
+        states = [self.body_state(n) for n in names]
+        alt = np.array([max(s.p[2], 0.5) for s in states])
+        speed = np.array([math.dist(s.v, self._wind.mean_W) for s in states])
+        self._air_W = self._wind.step(alt, speed)
+        d.xfrc_applied[:] = 0.0
+        for i, (n, s) in enumerate(zip(names, states)):
+            af = self._uav_cfg[n].airframe if n in self._uav_cfg else self.scenario.target.airframe
+            air = self._air_W[i]
+            rel = (s.v[0] - air[0], s.v[1] - air[1], s.v[2] - air[2])
+            d.xfrc_applied[self._free[n][2], :3] = aero.body_drag(rel, s.R, af.drag_coefficient)
+        rod = self.scenario.target.rod
+        air = self._air_W[-1]
+        ball = self.body_state(BALL)
+        rel = (ball.v[0] - air[0], ball.v[1] - air[1], ball.v[2] - air[2])
+        d.xfrc_applied[self._free[BALL][2], :3] = aero.sphere_drag(rel, rod.ball_drag_cd, rod.ball_diameter_m)
+        vel = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_BODY, self._rod_body, vel, 0)
+        axis = d.xmat[self._rod_body, 2::3]
+        rel = (vel[3] - air[0], vel[4] - air[1], vel[5] - air[2])
+        d.xfrc_applied[self._rod_body, :3] = aero.rod_drag(rel, axis, rod.rod_drag_cd,
+                                                           2 * rod.rod_radius_m, rod.rod_length_m)
+
+    def attachment_force(self) -> float:
+        """Force transmitted by the ball's attachment in the last physics step (N); 0 once off."""
+        d = self.data
+        if not self.ball_attached or d.ne < 3:
+            return 0.0
+        # Equality rows come first in MuJoCo's constraint list, and ball_attach is the only one.
+        f = d.efc_force[0:3]
+        return math.sqrt(float(f[0]) ** 2 + float(f[1]) ** 2 + float(f[2]) ** 2)
+
+    def _check_release(self) -> None:
+        force = self.attachment_force()
+        if force > self.scenario.target.rod.detach_force_n:
+            self.data.eq_active[self._eq_ball] = 0
+            self.ball_attached = False
+            self.events.append(Event(self.t, EventKind.BALL_RELEASED, BALL,
+                                     f"pulled off with {force:.2f} N", force))
+
+    def _contact_codes(self) -> list[int]:
+        d = self.data
+        if d.ncon == 0:
+            return []
+        o = self._owner[d.contact.geom[:d.ncon]]
+        lo, hi = np.minimum(o[:, 0], o[:, 1]), np.maximum(o[:, 0], o[:, 1])
+        return np.unique(lo * 64 + hi).tolist()
+
+    def _check_contacts(self) -> None:
+        now = set(self._contact_codes())
+        for code in now - self._touching:
+            a, b = divmod(code, 64)
+            self._contact_event(a, b)
+        self._touching = now
+
+    def _owner_name(self, o: int) -> str:
+        if o >= _FIRST_UAV:
+            return self.uav_names[o - _FIRST_UAV]
+        return {_GROUND: "ground", _OBJECT: "object", _TARGET: self.target_name, _ROD: "rod",
+                _BALL: BALL}[o]
+
+    def _contact_event(self, a: int, b: int) -> None:
+        if b >= _FIRST_UAV and a in (_TARGET,) or (a >= _FIRST_UAV and b >= _FIRST_UAV):
+            kind, subject, other = EventKind.COLLISION, self._owner_name(b), self._owner_name(a)
+        elif a == _GROUND and (b >= _FIRST_UAV or b in (_BALL, _TARGET)):
+            kind, subject, other = EventKind.GROUND_CONTACT, self._owner_name(b), "ground"
+        else:
+            return
+        self.events.append(Event(self.t, kind, subject, f"touched {other}"))
+
+    def _check_geofence(self) -> None:
+        ar = self.scenario.arena
+        for n in self.uav_names:
+            x, y, z = self.body_state(n).p
+            out = abs(x) > ar.size_x / 2 or abs(y) > ar.size_y / 2 or z > ar.height
+            if out and not self._outside[n]:
+                self.events.append(Event(self.t, EventKind.GEOFENCE_BREACH, n,
+                                         f"at ({x:.1f}, {y:.1f}, {z:.1f}) m"))
+            self._outside[n] = out
+
+    def _check_switches(self) -> None:
+        for n in self._switch_closed:
+            closed = self.grab_switch(n)
+            if closed and not self._switch_closed[n]:
+                self.events.append(Event(self.t, EventKind.GRAB_SWITCH_CLOSED, n, "ball in the basket"))
+            self._switch_closed[n] = closed
+
+    def roles(self) -> dict[str, Role]:
+        return {u.name: u.role for u in self.scenario.uavs}
