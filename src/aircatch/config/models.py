@@ -128,6 +128,7 @@ class AutopilotConfig(StrictModel):
     vel_z_i: NonNeg = 2.0
     accel_xy_max_mps2: Pos = 4.0
     jerk_xy_max_mps3: Pos = 15.0
+    accel_z_max_mps2: Pos = 4.0
     # Attitude P (1/s): body-rate demand per radian of attitude error.
     angle_p: Pos = 8.0
     yaw_p: Pos = 3.0
@@ -137,7 +138,7 @@ class AutopilotConfig(StrictModel):
     rate_rp_d: NonNeg = 0.05
     rate_rp_i: NonNeg = 40.0
     # Limit of the rate integrator (rad/s^2 of angular acceleration).
-    rate_rp_imax: NonNeg = 60.0
+    rate_rp_imax: NonNeg = 200.0
     rate_yaw_p: Pos = 15.0
     # Yaw-rate commands are shaped with this angular acceleration (ArduCopter ATC_ACCEL_Y_MAX).
     yaw_accel_max_deg_s2: Pos = 270.0
@@ -307,6 +308,8 @@ class RodBallConfig(StrictModel):
     rod_drag_cd: NonNeg = 1.1
     # Damping in the 2-DoF joint (N m s / rad): friction in the pivot.
     joint_damping: NonNeg = 0.002
+    # Swing of the rod at the start (deg about the target's x and y axes).
+    initial_swing_deg: tuple[float, float] = (0.0, 0.0)
     ball_rgba: tuple[float, float, float, float] = (0.85, 0.05, 0.05, 1.0)
 
 

@@ -61,12 +61,14 @@ class MultirotorController:
     rotation matrix R_WB (row-major 9-tuple) and the body rates.
     """
 
-    def __init__(self, airframe: AirframeConfig, autopilot: AutopilotConfig, dt: float) -> None:
+    def __init__(self, airframe: AirframeConfig, autopilot: AutopilotConfig, dt: float,
+                 inertia: tuple[float, float, float] | None = None) -> None:
         self.af = airframe
         self.ap = autopilot
         self.dt = dt
         self.mass = airframe.mass_kg
-        self.J = airframe.inertia_kgm2
+        # The inertia the rate loop is tuned for; the airframe's own unless a payload adds to it.
+        self.J = airframe.inertia_kgm2 if inertia is None else inertia
         self.t_max = max_rotor_thrust(airframe)
         self.M = [tuple(float(x) for x in row) for row in mixer_matrix(airframe)]
         self.tan_tilt = math.tan(math.radians(autopilot.max_tilt_deg))
@@ -77,6 +79,7 @@ class MultirotorController:
         self.prev_err_xy = (0.0, 0.0)
         self.v_shaped: list[float] | None = None
         self.a_shaped = (0.0, 0.0)
+        self.vz_shaped = 0.0
         self.prev_rate_err = (0.0, 0.0)
         self.i_rate = (0.0, 0.0)
 
@@ -86,6 +89,7 @@ class MultirotorController:
         self.prev_err_xy = (0.0, 0.0)
         self.v_shaped = None
         self.a_shaped = (0.0, 0.0)
+        self.vz_shaped = 0.0
         self.prev_rate_err = (0.0, 0.0)
         self.i_rate = (0.0, 0.0)
 
@@ -120,6 +124,7 @@ class MultirotorController:
         vs = self.v_shaped
         if vs is None:
             vs = self.v_shaped = [v[0], v[1]]
+            self.vz_shaped = v[2]
         ex_s, ey_s = vx_t - vs[0], vy_t - vs[1]
         e_s = math.sqrt(ex_s * ex_s + ey_s * ey_s)
         a_max, j_max = ap.accel_xy_max_mps2, ap.jerk_xy_max_mps3
@@ -141,20 +146,23 @@ class MultirotorController:
         vs[1] += asy * dt
         dvx, dvy = asx * dt, asy * dt
 
-        # Velocity PID -> acceleration (m/s^2), world frame, with the shaped target's
-        # derivative as feed-forward.
-        ex, ey, ez = vs[0] - v[0], vs[1] - v[1], vz_t - v[2]
+        # Vertical: the target ramps at the vertical acceleration limit.
+        az_ff = max(-ap.accel_z_max_mps2, min(ap.accel_z_max_mps2, (vz_t - self.vz_shaped) / dt))
+        self.vz_shaped += az_ff * dt
+
+        # Velocity PID -> acceleration (m/s^2), world frame, with the shaped targets'
+        # derivatives as feed-forward.
+        ex, ey, ez = vs[0] - v[0], vs[1] - v[1], self.vz_shaped - v[2]
         imax = ap.vel_xy_imax_mps2
         ix = min(imax, max(-imax, self.i_xy[0] + ap.vel_xy_i * ex * dt))
         iy = min(imax, max(-imax, self.i_xy[1] + ap.vel_xy_i * ey * dt))
-        self.i_xy = [ix, iy]
         self.i_z = min(4.0, max(-4.0, self.i_z + ap.vel_z_i * ez * dt))
         pex, pey = self.prev_err_xy
         self.prev_err_xy = (ex, ey)
         kd = ap.vel_xy_d / dt
         ax = dvx / dt + ap.vel_xy_p * ex + ix + kd * (ex - pex)
         ay = dvy / dt + ap.vel_xy_p * ey + iy + kd * (ey - pey)
-        az = ap.vel_z_p * ez + self.i_z
+        az = az_ff + ap.vel_z_p * ez + self.i_z
 
         # Thrust direction b3 along a + g e_z, horizontal part limited by the tilt limit.
         fz = max(0.2 * G, az + G)
@@ -162,6 +170,9 @@ class MultirotorController:
         ah_max = min(ap.accel_xy_max_mps2 * 1.5, fz * self.tan_tilt)
         if ah > ah_max:
             ax, ay = ax * ah_max / ah, ay * ah_max / ah
+        else:
+            # Anti-windup: the integrator only moves while the demand is not tilt-limited.
+            self.i_xy = [ix, iy]
         fn = math.sqrt(ax * ax + ay * ay + fz * fz)
         b3x, b3y, b3z = ax / fn, ay / fn, fz / fn
         # b2 = b3 x (cos yaw, sin yaw, 0) normalised, b1 = b2 x b3 (Lee et al. 2010).

@@ -142,9 +142,11 @@ class BallDetector:
 
     def _mask(self, rgb: np.ndarray, open_: bool) -> np.ndarray:
         p = self.params
-        hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
-        mask = cv2.inRange(hsv, (0, p.sat_min, p.val_min), (p.hue_low_max, 255, 255))
-        mask |= cv2.inRange(hsv, (p.hue_high_min, p.sat_min, p.val_min), (179, 255, 255))
+        # Converting the RGB frame as if it were BGR swaps red and blue, which maps hue h to
+        # 120 - h (mod 180): both red bands, [0, hue_low_max] and [hue_high_min, 179], become the
+        # single band [120 - hue_low_max, 300 - hue_high_min] around blue, so one inRange does.
+        hsv = cv2.cvtColor(rgb, cv2.COLOR_BGR2HSV)
+        mask = cv2.inRange(hsv, (120 - p.hue_low_max, p.sat_min, p.val_min), (300 - p.hue_high_min, 255, 255))
         # Close fills pixel-sized holes from noise and the thinnest occluders; open (only on
         # windows big enough not to erase a small ball) removes speckle and hair-thin red lines.
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._k3)
@@ -259,16 +261,17 @@ def _kasa(pts: np.ndarray) -> tuple[float, float, float]:
 
 def _geometric(pts: np.ndarray, cx: float, cy: float, r: float) -> tuple[float, float, float]:
     """Gauss-Newton on the geometric distance, from an algebraic start: the algebraic fit alone
-    shrinks circles fitted to short arcs."""
-    for _ in range(3):
-        dx, dy = pts[:, 0] - cx, pts[:, 1] - cy
+    shrinks circles fitted to short arcs.  Two steps: it converges quadratically from there."""
+    x, y = pts[:, 0], pts[:, 1]
+    for _ in range(2):
+        dx, dy = x - cx, y - cy
         rho = np.maximum(np.hypot(dx, dy), 1e-9)
-        J = np.column_stack([dx / rho, dy / rho, np.ones_like(rho)])
-        # (J'J) step = J' e,  e = rho - r: the residual each point would lose
-        JtJ = J.T @ J
-        if abs(np.linalg.det(JtJ)) < 1e-9:
+        J = np.stack([dx / rho, dy / rho, np.ones_like(rho)])
+        # (J J') step = J e,  e = rho - r: the residual each point would lose
+        JJ = J @ J.T
+        if abs(np.linalg.det(JJ)) < 1e-9:
             break
-        step = np.linalg.solve(JtJ, J.T @ (rho - r))
+        step = np.linalg.solve(JJ, J @ (rho - r))
         cx, cy, r = cx + step[0], cy + step[1], r + step[2]
     return float(cx), float(cy), float(abs(r))
 
@@ -276,50 +279,63 @@ def _geometric(pts: np.ndarray, cx: float, cy: float, r: float) -> tuple[float, 
 def _robust_fit(pts: np.ndarray, inside_tol: float, geometric: bool = True
                 ) -> tuple[float, float, float, np.ndarray] | None:
     """Circle (cx, cy, r) fitted to the outermost outline, and the residuals of all points.
-    ``geometric=False`` stops at the algebraic fit (enough to find candidates)."""
-    sel = np.ones(len(pts), bool)
-    for _ in range(10):
+    ``geometric=False`` stops at the algebraic fit (enough to find candidates).  None when too
+    few points are left or the outline is mostly inside its own circle (not a ball)."""
+    n = len(pts)
+    x, y = pts[:, 0], pts[:, 1]
+    sel = np.ones(n, bool)
+    n_sel = n
+    for _ in range(8):
         cx, cy, r = _kasa(pts[sel])
-        res = np.hypot(pts[:, 0] - cx, pts[:, 1] - cy) - r
+        res = np.hypot(x - cx, y - cy) - r
         # Only points inside are dropped: occlusion and border chords are always inside the
         # ball's outline, so a point outside is real outline that an early fit missed.
         new = res > -max(1.0, inside_tol * r)
-        if new.sum() < 6:
+        n_new = int(np.count_nonzero(new))
+        # Even a ball cut in half by a rod keeps 60 % of its outline on the arc.
+        if n_new < max(6, 0.3 * n):
             return None
-        if np.array_equal(new, sel):
+        if n_new == n_sel and np.array_equal(new, sel):
             break
-        sel = new
+        sel, n_sel = new, n_new
     if geometric:
         cx, cy, r = _geometric(pts[sel], cx, cy, r)
-        res = np.hypot(pts[:, 0] - cx, pts[:, 1] - cy) - r
+        res = np.hypot(x - cx, y - cy) - r
     return cx, cy, r, res
+
+
+# Unit vectors to the middles of the angular bins, per bin count.
+_BINS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
 
 def _judge(mask: np.ndarray, cnts: list, pts: np.ndarray, fit: tuple, cut: bool,
            p: BallDetectorParams) -> _Circle:
     cx, cy, r, res = fit
     h, w = mask.shape
-    tol = max(1.0, p.inside_tol * r)
-    inl = np.abs(res) <= tol
+    inl = np.abs(res) <= max(1.0, p.inside_tol * r)
     n_bins = int(np.clip(2 * np.pi * r / 3, 8, 72))
-    ang = np.arctan2(pts[inl, 1] - cy, pts[inl, 0] - cx)
-    hit = np.zeros(n_bins, bool)
-    hit[((ang + np.pi) / (2 * np.pi) * n_bins).astype(int) % n_bins] = True
-    centres = (np.arange(n_bins) + 0.5) / n_bins * 2 * np.pi - np.pi
-    bx, by = cx + r * np.cos(centres), cy + r * np.sin(centres)
+    if n_bins not in _BINS:
+        mid = (np.arange(n_bins) + 0.5) / n_bins * 2 * np.pi - np.pi
+        _BINS[n_bins] = (np.cos(mid), np.sin(mid))
+    cos, sin = _BINS[n_bins]
+    q = pts[inl]
+    ang = np.arctan2(q[:, 1] - cy, q[:, 0] - cx)
+    hit = np.bincount(((ang + np.pi) * (n_bins / (2 * np.pi))).astype(np.intp) % n_bins,
+                      minlength=n_bins) > 0
+    bx, by = cx + r * cos, cy + r * sin
     # The outline can only be seen one pixel in from the mask edge (edge points were dropped).
     vis = (bx >= 1) & (by >= 1) & (bx <= w - 2) & (by <= h - 2)
-    coverage = float((hit & vis).sum() / max(vis.sum(), 1))
+    n_vis = int(np.count_nonzero(vis))
+    coverage = np.count_nonzero(hit & vis) / max(n_vis, 1)
     radius = r + _OUTLINE_INSET_PX
     fill = _fill_ratio(mask.shape, cnts, cx, cy, radius)
-    rms = float(np.sqrt(np.mean(res[inl] ** 2))) if inl.any() else radius
-    n = max(int(inl.sum()), 1)
-    visible = float(vis.mean())
+    n = max(len(q), 1)
+    rms = float(np.sqrt(np.mean(res[inl] ** 2))) if len(q) else radius
+    visible = max(n_vis / n_bins, 1e-3)
     # Centre and radius of an n-point fit scale as rms / sqrt(n); a partial arc constrains them
     # less, hence the division by the visible fraction.
-    return _Circle(cx, cy, radius, coverage * fill, coverage, fill, visible, cut,
-                   float(np.sqrt(2.0 / n) * rms / max(visible, 1e-3)),
-                   float(np.sqrt(1.0 / n) * rms / max(visible, 1e-3)))
+    return _Circle(cx, cy, radius, coverage * fill, coverage, fill, n_vis / n_bins, cut,
+                   float(np.sqrt(2.0 / n) * rms / visible), float(np.sqrt(1.0 / n) * rms / visible))
 
 
 def _fill_ratio(shape: tuple[int, int], cnts: list, cx: float, cy: float, radius: float) -> float:

@@ -28,10 +28,15 @@ _H = np.hstack([np.eye(3), np.zeros((3, 3))])
 class BallTrackerParams:
     """Noise, gating and life-cycle settings of the ball tracker."""
 
-    # Square roots of the white-noise acceleration spectral densities (px/s^2 per sqrt(Hz)):
-    # a yawing UAV swings the ball across the image at several hundred px/s^2.
+    # Square root of the white-noise acceleration spectral density of u and v (px s^-1.5):
+    # 150 follows a ball swinging at 1500 px/s^2 (a UAV yawing at 2.5 rad/s^2) within about
+    # 0.5 px and still averages detection noise.
     accel_noise_uv: float = 150.0
-    accel_noise_d: float = 30.0
+    # The same for d, as rel * d^2 but at least min: the image of a ball closing at range
+    # acceleration a_r accelerates at d^2 a_r / (f D), and at constant closing speed d grows
+    # ever faster (d'' = 2 d r'^2 / r^2), so a fixed value lags near capture.
+    accel_noise_d_rel: float = 0.01
+    accel_noise_d_min: float = 5.0
     # Floor of the measurement 1-sigma (px): detector sigmas do not include rendering and
     # modelling errors.
     meas_sigma_floor_px: float = 0.5
@@ -137,7 +142,8 @@ class BallTracker:
         F[:3, 3:] = np.eye(3) * dt
         # Continuous white-noise acceleration, integrated over dt: per axis
         # q [[dt^3/3, dt^2/2], [dt^2/2, dt]]
-        q = np.array([p.accel_noise_uv, p.accel_noise_uv, p.accel_noise_d]) ** 2
+        q_d = max(p.accel_noise_d_min, p.accel_noise_d_rel * kf.x[2] ** 2)
+        q = np.array([p.accel_noise_uv, p.accel_noise_uv, q_d]) ** 2
         Q = np.zeros((6, 6))
         Q[:3, :3] = np.diag(q * dt ** 3 / 3)
         Q[:3, 3:] = Q[3:, :3] = np.diag(q * dt ** 2 / 2)

@@ -139,7 +139,9 @@ def _label_path(image_path: Path, root: Path) -> Path:
     beside = image_path.with_suffix(".txt")
     rel = image_path.relative_to(root)
     if rel.parts and rel.parts[0] == "images":
-        return (root / "labels" / Path(*rel.parts[1:])).with_suffix(".txt")
+        split = (root / "labels" / Path(*rel.parts[1:])).with_suffix(".txt")
+        if split.is_file() or not beside.is_file():
+            return split
     return beside
 
 

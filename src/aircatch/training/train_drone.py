@@ -49,7 +49,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from aircatch.perception.detection_metrics import evaluate_detections
+from aircatch.perception.detection_metrics import DetectionMetrics, evaluate_detections
 from aircatch.perception.drone_detector import (PAD_VALUE, decode_outputs, letterbox, nms)
 from aircatch.perception.yolo_dataset import DecodeCount, iter_decoded, read_yolo_folder
 from aircatch.training.drone_net import STRIDES, DroneNet
@@ -343,7 +343,8 @@ def load_val_set(folder: str, imgsz: int, class_id: int = 0) -> ValSet:
 
 @torch.no_grad()
 def evaluate_torch(model: torch.nn.Module, val: ValSet, score_floor: float = 0.01,
-                   score_threshold: float = 0.3, nms_iou: float = 0.5, batch: int = 16) -> dict:
+                   score_threshold: float = 0.3, nms_iou: float = 0.5,
+                   batch: int = 16) -> DetectionMetrics:
     """AP50 etc. of a torch model with the same decode/NMS as the ONNX detector."""
     model.eval()
     per_image = []
@@ -355,15 +356,19 @@ def evaluate_torch(model: torch.nn.Module, val: ValSet, score_floor: float = 0.0
             keep = nms(boxes, scores, nms_iou, 20)
             lb = val.letterboxes[i + j]
             per_image.append((lb.to_frame(boxes[keep]), scores[keep], val.boxes[i + j]))
-    return evaluate_detections(per_image, 0.5, score_threshold).as_dict()
+    return evaluate_detections(per_image, 0.5, score_threshold)
 
 
 def export_onnx(model: torch.nn.Module, path: Path, imgsz: int) -> None:
     model.eval()
     dummy = torch.zeros(1, 3, imgsz, imgsz)
     path.parent.mkdir(parents=True, exist_ok=True)
-    torch.onnx.export(model, dummy, str(path), opset_version=17, input_names=["images"],
-                      output_names=[f"p{s}" for s in STRIDES], dynamo=False)
+    import warnings
+    with warnings.catch_warnings():  # the TorchScript exporter warns that it is deprecated
+        warnings.simplefilter("ignore", category=DeprecationWarning)
+        warnings.simplefilter("ignore", category=UserWarning)
+        torch.onnx.export(model, dummy, str(path), opset_version=17, input_names=["images"],
+                          output_names=[f"p{s}" for s in STRIDES], dynamo=False)
     import onnx
     m = onnx.load(str(path))
     onnx.checker.check_model(m)
@@ -436,6 +441,7 @@ def main(argv: list[str] | None = None) -> int:
     grid = make_grid(args.imgsz)
     aug = Augmenter(data, args.imgsz, rng, mosaic=args.mosaic)
     use_bf16 = (not args.no_bf16) and _cpu_has_bf16()
+    args.batch = min(args.batch, len(data))
     steps_per_epoch = len(data) // args.batch
     total = steps_per_epoch * args.epochs
     warmup = min(3 * steps_per_epoch, total // 5)
@@ -464,7 +470,7 @@ def main(argv: list[str] | None = None) -> int:
             opt.step()
             ema.update(model)
             step += 1
-            sums["loss"] += float(loss)
+            sums["loss"] += loss.item()
             for k in ("box", "obj", "pos"):
                 sums[k] += parts[k]
         means = {k: v / steps_per_epoch for k, v in sums.items()}
@@ -475,9 +481,9 @@ def main(argv: list[str] | None = None) -> int:
         if val is not None and ((epoch + 1) % args.eval_every == 0 or epoch + 1 == args.epochs):
             m = evaluate_torch(ema.ema, val, score_threshold=args.score_threshold,
                                nms_iou=args.nms_iou)
-            msg += (f" | val AP50 {m['ap']:.3f} P {m['precision']:.3f} R {m['recall']:.3f} "
-                    f"centre err {m['median_centre_error_px']:.1f}px")
-            rec["val_ap50"] = m["ap"]
+            msg += (f" | val AP50 {m.ap:.3f} P {m.precision:.3f} R {m.recall:.3f} "
+                    f"centre err {m.median_centre_error_px:.1f}px")
+            rec["val_ap50"] = m.as_dict()["ap"]
         history.append(rec)
         log(msg)
     train_s = time.time() - t_start

@@ -28,12 +28,14 @@ class Autopilot:
     ----------
     airframe, config : the vehicle and its autopilot settings.
     dt : control period (s).
+    inertia : the whole vehicle's inertia, payload included (kg m^2); the airframe's if None.
     """
 
-    def __init__(self, airframe: AirframeConfig, config: AutopilotConfig, dt: float) -> None:
+    def __init__(self, airframe: AirframeConfig, config: AutopilotConfig, dt: float,
+                 inertia: tuple[float, float, float] | None = None) -> None:
         self.cfg = config
         self.dt = dt
-        self.ctrl = MultirotorController(airframe, config, dt)
+        self.ctrl = MultirotorController(airframe, config, dt, inertia)
         self.mode = FlightMode.DISARMED
         self._v_B = (0.0, 0.0, 0.0)
         self._yaw_rate = 0.0

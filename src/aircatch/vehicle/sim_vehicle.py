@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from aircatch.config.models import UavConfig
+from aircatch.control.mass_properties import vehicle_inertia
 from aircatch.messages import BodyVelocityCommand, PositionCommand, VehicleState
 from aircatch.sensors.lidar import Lidar
 from aircatch.sensors.own_state import OwnStateSensor, to_vehicle_state
@@ -23,7 +24,7 @@ class SimVehicle(Vehicle):
         self.world = world
         self.cfg = cfg
         self.name = cfg.name
-        self.autopilot = Autopilot(cfg.airframe, cfg.autopilot, world.dt_control)
+        self.autopilot = Autopilot(cfg.airframe, cfg.autopilot, world.dt_control, vehicle_inertia(cfg))
         self._sensor = OwnStateSensor(cfg.sensors, rng)
         self._lidar = Lidar(cfg.sensors, rng)
         self._est = None

@@ -17,12 +17,15 @@ import numpy as np
 
 from aircatch.config.models import (AirframeConfig, CameraMount, ManipulatorConfig, ObjectKind,
                                     Scenario, UavConfig)
+from aircatch.control.mass_properties import ARM_OWN_INERTIA, frame_com
 from aircatch.control.multirotor import max_rotor_thrust, rotor_layout
 from aircatch.geometry.rotations import R_BC_FORWARD, euler_to_matrix
 
 BALL = "ball"
 BALL_ATTACH = "ball_attach"
 CHASE_CAMERA = "chase"
+# Geom group of the rack, which runs under the body and must not blind the downward lidar.
+RACK_GROUP = 3
 
 
 @dataclass
@@ -90,9 +93,9 @@ def gear_height(u: UavConfig) -> float:
 
 
 def _airframe(body: ET.Element, name: str, af: AirframeConfig, mass: float, leg: float,
-              props_collide: bool) -> None:
+              props_collide: bool, com=(0.0, 0.0, 0.0)) -> None:
     sx, sy, sz = (x / 2 for x in af.body_size_m)
-    _el(body, "inertial", pos=(0, 0, 0), mass=mass, diaginertia=af.inertia_kgm2)
+    _el(body, "inertial", pos=com, mass=mass, diaginertia=af.inertia_kgm2)
     _el(body, "geom", name=f"{name}_body", type_="box", size=(sx, sy, sz), rgba=af.color_rgba,
         mass=0)
     pos, _ = rotor_layout(af)
@@ -112,12 +115,12 @@ def _airframe(body: ET.Element, name: str, af: AirframeConfig, mass: float, leg:
 def _manipulator(body: ET.Element, name: str, m: ManipulatorConfig) -> ET.Element:
     arm = _el(body, "body", name=f"{name}_arm", pos=m.mount_m)
     _el(arm, "inertial", pos=(m.retracted_length_m, 0, 0), mass=m.mass_kg,
-        diaginertia=(0.002, 0.01, 0.01))
+        diaginertia=ARM_OWN_INERTIA)
     _el(arm, "joint", name=f"{name}_arm_slide", type_="slide", axis=(1, 0, 0),
         range_=(-0.01, m.stroke_m), limited="true", damping=8.0, armature=0.05)
     _el(arm, "geom", name=f"{name}_rack", type_="capsule",
         fromto=(-m.stroke_m, 0, 0, m.retracted_length_m, 0, 0), size=0.012,
-        rgba=(0.1, 0.1, 0.1, 1), mass=0, contype=0, conaffinity=0)
+        rgba=(0.1, 0.1, 0.1, 1), mass=0, contype=0, conaffinity=0, group=RACK_GROUP)
     tilt = math.radians(m.basket_tilt_deg)
     ee = _el(arm, "body", name=f"{name}_ee", pos=(m.retracted_length_m, 0, 0),
              quat=_quat_of(euler_to_matrix(0.0, -tilt, 0.0)))
@@ -161,7 +164,7 @@ def _uav(world: ET.Element, actuators: ET.Element, contacts: ET.Element, u: UavC
                quat=_quat_of(euler_to_matrix(0, 0, math.radians(u.start_yaw_deg))))
     _el(body, "freejoint", name=f"{u.name}_free")
     frame_mass = u.airframe.mass_kg - (u.manipulator.mass_kg if u.manipulator else 0.0)
-    _airframe(body, u.name, u.airframe, frame_mass, h, props_collide=True)
+    _airframe(body, u.name, u.airframe, frame_mass, h, props_collide=True, com=frame_com(u))
     ee = None
     if u.manipulator is not None:
         ee = _manipulator(body, u.name, u.manipulator)

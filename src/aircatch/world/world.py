@@ -19,7 +19,7 @@ from aircatch.control.multirotor import ControlTarget, MultirotorController
 from aircatch.errors import InvalidStateError, WorldError
 from aircatch.messages import Event, EventKind
 from aircatch.world import aero
-from aircatch.world.mjcf import BALL, BALL_ATTACH, build_mjcf
+from aircatch.world.mjcf import BALL, BALL_ATTACH, RACK_GROUP, build_mjcf
 from aircatch.world.target_pattern import make_pattern
 from aircatch.world.wind import WindField
 
@@ -109,6 +109,11 @@ class World:
         self._switch_closed = {name: False for name in self._arm}
         self._outside = {name: False for name in self.uav_names}
         self.ball_attached = True
+        self._external: dict[int, np.ndarray] = {}
+        self._drag = np.zeros((m.nbody, 6))
+        swing = scenario.target.rod.initial_swing_deg
+        if swing != (0.0, 0.0):
+            self.set_rod_swing(math.radians(swing[0]), math.radians(swing[1]))
 
     # ------------------------------------------------------------------ construction helpers
     def _id(self, kind, name: str) -> int:
@@ -215,7 +220,9 @@ class World:
         s = self.body_state(name)
         direction = np.array([-s.R[2], -s.R[5], -s.R[8]])
         geomid = np.zeros(1, dtype=np.int32)
-        dist = mujoco.mj_ray(self.model, self.data, np.array(s.p), direction, None, 1,
+        groups = np.ones(6, dtype=np.uint8)
+        groups[RACK_GROUP] = 0
+        dist = mujoco.mj_ray(self.model, self.data, np.array(s.p), direction, groups, 1,
                              self._free[name][2], geomid)
         return float(dist) if dist >= 0 else math.inf
 
@@ -299,23 +306,88 @@ class World:
         alt = np.array([max(s.p[2], 0.5) for s in states])
         speed = np.array([math.dist(s.v, self._wind.mean_W) for s in states])
         self._air_W = self._wind.step(alt, speed)
-        d.xfrc_applied[:] = 0.0
+        drag = self._drag
         for i, (n, s) in enumerate(zip(names, states)):
             af = self._uav_cfg[n].airframe if n in self._uav_cfg else self.scenario.target.airframe
             air = self._air_W[i]
             rel = (s.v[0] - air[0], s.v[1] - air[1], s.v[2] - air[2])
-            d.xfrc_applied[self._free[n][2], :3] = aero.body_drag(rel, s.R, af.drag_coefficient)
+            drag[self._free[n][2], :3] = aero.body_drag(rel, s.R, af.drag_coefficient)
         rod = self.scenario.target.rod
         air = self._air_W[-1]
         ball = self.body_state(BALL)
         rel = (ball.v[0] - air[0], ball.v[1] - air[1], ball.v[2] - air[2])
-        d.xfrc_applied[self._free[BALL][2], :3] = aero.sphere_drag(rel, rod.ball_drag_cd, rod.ball_diameter_m)
+        drag[self._free[BALL][2], :3] = aero.sphere_drag(rel, rod.ball_drag_cd, rod.ball_diameter_m)
         vel = np.zeros(6)
         mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_BODY, self._rod_body, vel, 0)
         axis = d.xmat[self._rod_body, 2::3]
         rel = (vel[3] - air[0], vel[4] - air[1], vel[5] - air[2])
-        d.xfrc_applied[self._rod_body, :3] = aero.rod_drag(rel, axis, rod.rod_drag_cd,
-                                                           2 * rod.rod_radius_m, rod.rod_length_m)
+        drag[self._rod_body, :3] = aero.rod_drag(rel, axis, rod.rod_drag_cd,
+                                                 2 * rod.rod_radius_m, rod.rod_length_m)
+        self._write_forces()
+
+    def _write_forces(self) -> None:
+        xfrc = self.data.xfrc_applied
+        xfrc[:] = self._drag
+        for b, f in self._external.items():
+            xfrc[b, :3] += f
+
+    # ---------------------------------------------------------------- experiment interventions
+    def set_external_force(self, name: str, force_W) -> None:
+        """Apply a constant force (N, world) at a free body's centre of mass until changed;
+        ``None`` removes it.  For experiments: a hand pulling the ball, a push on a UAV."""
+        b = self._free[name][2] if name in self._free else None
+        if b is None:
+            raise WorldError(f"no free body named {name!r}")
+        if force_W is None:
+            self._external.pop(b, None)
+        else:
+            f = np.asarray(force_W, dtype=float)
+            if f.shape != (3,) or not np.isfinite(f).all():
+                raise InvalidStateError(f"external force on {name} must be 3 finite numbers, got {force_W!r}")
+            self._external[b] = f
+        self._write_forces()
+
+    def release_ball(self) -> None:
+        """Detach the ball without a pull (as if the attachment failed)."""
+        if self.ball_attached:
+            self.data.eq_active[self._eq_ball] = 0
+            self.ball_attached = False
+            self.events.append(Event(self.t, EventKind.BALL_RELEASED, BALL, "released", 0.0))
+
+    def set_ball_motion(self, p_W, v_W) -> None:
+        """Place a detached ball at p_W moving at v_W (world, m and m/s)."""
+        if self.ball_attached:
+            raise WorldError("the ball is still attached to its rod; release it first")
+        qa, va, _ = self._free[BALL]
+        self.data.qpos[qa:qa + 3] = p_W
+        self.data.qvel[va:va + 3] = v_W
+        self.data.qvel[va + 3:va + 6] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+
+    def set_rod_swing(self, angle_x: float, angle_y: float) -> None:
+        """Swing the rod to angles (rad) about the target's x and y axes, ball at its end."""
+        m, d = self.model, self.data
+        for axis, a in (("x", angle_x), ("y", angle_y)):
+            j = self._id(mujoco.mjtObj.mjOBJ_JOINT, f"{self.target_name}_rod_{axis}")
+            d.qpos[m.jnt_qposadr[j]] = a
+        mujoco.mj_kinematics(m, d)
+        rod = self.scenario.target.rod
+        tip = d.xpos[self._rod_body] + d.xmat[self._rod_body].reshape(3, 3) @ np.array(
+            [0.0, 0.0, -rod.rod_length_m - rod.ball_diameter_m / 2])
+        qa, va, _ = self._free[BALL]
+        d.qpos[qa:qa + 3] = tip
+        # Turned with the rod, so the ball's attachment point sits exactly on the rod's tip.
+        d.qpos[qa + 3:qa + 7] = d.xquat[self._rod_body]
+        mujoco.mj_forward(m, d)
+
+    def rod_angles(self) -> tuple[float, float]:
+        """Angles (rad) of the rod's two hinges."""
+        m, d = self.model, self.data
+        out = []
+        for axis in ("x", "y"):
+            j = self._id(mujoco.mjtObj.mjOBJ_JOINT, f"{self.target_name}_rod_{axis}")
+            out.append(float(d.qpos[m.jnt_qposadr[j]]))
+        return out[0], out[1]
 
     def attachment_force(self) -> float:
         """Force transmitted by the ball's attachment in the last physics step (N); 0 once off."""

@@ -1,0 +1,76 @@
+"""The grabber's basket: a ball driven in along its axis stays in and closes the grab switch; one
+passing beside the ring does not.  Collisions with the target drone are reported."""
+
+import numpy as np
+import pytest
+
+from aircatch.experiments.simulation import Simulation
+from aircatch.messages import BodyVelocityCommand, EventKind
+
+G = 9.81
+
+
+def _hovering_grabber(make_scenario):
+    sim = Simulation(make_scenario())
+    g = sim.vehicles["grabber"]
+    g.arm_and_takeoff(5.0)
+    g.set_arm_extension(0.45)
+    sim.run_for(6.0)
+    sim.world.release_ball()
+    return sim, g
+
+
+def _throw(sim, offset_m: float, speed: float) -> tuple[float | None, bool]:
+    """Drive the ball at ``speed`` along the basket's axis from 0.5 m in front of the ring,
+    ``offset_m`` to its side.  Gravity is held off (as the rod would) until the ball reaches
+    the ring's plane.  Returns the time from the ring plane to the switch closing (None if it
+    never closes) and whether the ball is in the basket 2 s later."""
+    w = sim.world
+    p_e, R_e = w.ee_pose("grabber")
+    axis, side = R_e[:, 0], R_e[:, 1]
+    w.set_ball_motion(p_e + 0.5 * axis + offset_m * side, -speed * axis)
+    w.set_external_force("ball", (0.0, 0.0, 0.06 * G))
+    t_plane, t_closed = None, None
+    for _ in range(300):
+        sim.step()
+        p_e, R_e = w.ee_pose("grabber")
+        along = float(np.dot(w.ball_position() - p_e, R_e[:, 0]))
+        if t_plane is None and along <= 0.0:
+            t_plane = sim.t
+            w.set_external_force("ball", None)
+        if t_plane is None and sim.t > 2.0 + 0.5 / speed + 6.0:
+            w.set_external_force("ball", None)
+        if t_closed is None and w.grab_switch("grabber"):
+            t_closed = sim.t
+    sim.run_for(2.0)
+    latency = None if (t_closed is None or t_plane is None) else t_closed - t_plane
+    return latency, w.grab_switch("grabber")
+
+
+@pytest.mark.parametrize("speed", [1.5, 2.0, 3.0])
+def test_ball_driven_along_axis_stays_in_and_closes_switch(make_scenario, speed):
+    sim, _ = _hovering_grabber(make_scenario)
+    latency, held = _throw(sim, 0.0, speed)
+    assert latency is not None and latency <= 0.2
+    assert held
+    closed = [e for e in sim.world.events if e.kind == EventKind.GRAB_SWITCH_CLOSED]
+    assert closed and closed[0].subject == "grabber"
+
+
+def test_ball_passing_beside_the_ring_does_not_close_switch(make_scenario):
+    sim, _ = _hovering_grabber(make_scenario)
+    latency, held = _throw(sim, 0.3, 2.0)
+    assert latency is None and not held
+    assert not [e for e in sim.world.events if e.kind == EventKind.GRAB_SWITCH_CLOSED]
+
+
+def test_flying_into_the_target_drone_is_a_collision(make_scenario):
+    # Target hovering 6 m ahead at the grabber's height: the grabber's body hits its body.
+    sc = make_scenario(target={"pattern": {"type": "hover", "center_m": [6.0, 0.0, 5.5]}})
+    sim = Simulation(sc)
+    g = sim.vehicles["grabber"]
+    g.arm_and_takeoff(5.0)
+    sim.run_for(7.0)
+    sim.run_for(5.0, lambda s: g.send_body_velocity(BodyVelocityCommand(s.t, np.array([2.0, 0, 0]), 0.0)))
+    hits = [e for e in sim.world.events if e.kind == EventKind.COLLISION]
+    assert hits and hits[0].subject == "grabber" and "target" in hits[0].detail

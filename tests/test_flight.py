@@ -1,0 +1,120 @@
+"""The simulated autopilot flies like ArduCopter in GUIDED: hover, velocity steps, yaw rate,
+take-off, landing and the set-point time-out."""
+
+import math
+
+import numpy as np
+import pytest
+
+from aircatch.errors import InvalidStateError
+from aircatch.experiments.simulation import Simulation
+from aircatch.messages import BodyVelocityCommand, PositionCommand
+from aircatch.vehicle.interface import FlightMode
+
+
+def _airborne(sc, altitude=5.0, settle=8.0):
+    sim = Simulation(sc)
+    g = sim.vehicles["grabber"]
+    g.arm_and_takeoff(altitude)
+    sim.run_for(settle)
+    return sim, g
+
+
+def _stream(g, v, yaw_rate=0.0):
+    return lambda s: g.send_body_velocity(BodyVelocityCommand(s.t, np.asarray(v, float), yaw_rate))
+
+
+def test_takeoff_reaches_altitude_and_hover_holds_within_5cm_rms(make_scenario):
+    sim, g = _airborne(make_scenario())
+    assert g.mode() == FlightMode.HOLD
+    assert sim.world.body_state("grabber").p[2] == pytest.approx(5.0 + sim.world.layout.gear_height["grabber"], abs=0.1)
+    ps = []
+    sim.run_for(10.0, lambda s: ps.append(s.world.body_state("grabber").p))
+    ps = np.array(ps)
+    rms = math.sqrt(((ps - ps.mean(axis=0)) ** 2).sum(axis=1).mean())
+    assert rms < 0.05
+
+
+def test_forward_velocity_step_rise_time_and_overshoot(make_scenario):
+    sim, g = _airborne(make_scenario())
+    t0, out = sim.t, []
+
+    def tick(s):
+        _stream(g, [3.0, 0.0, 0.0])(s)
+        st = s.world.body_state("grabber")
+        R = np.array(st.R).reshape(3, 3)
+        yaw = math.atan2(R[1, 0], R[0, 0])
+        heading = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        out.append((s.t - t0, float(np.dot(st.v, heading))))
+
+    sim.run_for(4.0, tick)
+    t, v = np.array(out).T
+    assert t[np.argmax(v >= 0.9 * 3.0)] <= 1.5
+    assert v.max() <= 3.0 * 1.15
+    assert v[-50:].mean() == pytest.approx(3.0, abs=0.1)
+
+
+def test_body_velocity_is_in_the_heading_frame(make_scenario):
+    sc = make_scenario(uavs=[{"name": "grabber", "role": "grabber", "manipulator": {},
+                              "start_yaw_deg": 90.0}])
+    sim, g = _airborne(sc)
+    sim.run_for(4.0, _stream(g, [0.0, 2.0, 0.0]))
+    v = sim.world.body_state("grabber").v
+    # Facing +y (yaw 90 deg), "left" is world -x.
+    assert v[0] == pytest.approx(-2.0, abs=0.15) and abs(v[1]) < 0.15
+
+
+def test_yaw_rate_command_is_tracked_within_10_percent_after_1s(make_scenario):
+    sim, g = _airborne(make_scenario())
+    t0, out = sim.t, []
+    sim.run_for(3.0, lambda s: (_stream(g, [0, 0, 0], 0.5)(s),
+                                out.append((s.t - t0, s.world.body_state("grabber").omega[2]))))
+    t, w = np.array(out).T
+    late = w[t > 1.0]
+    assert np.all(np.abs(late - 0.5) <= 0.05)
+
+
+def test_vertical_and_horizontal_speed_limits_hold(make_scenario):
+    sim, g = _airborne(make_scenario())
+    vz, vh = [], []
+    sim.run_for(3.0, lambda s: (_stream(g, [30.0, 0.0, 10.0])(s),
+                                vz.append(s.world.body_state("grabber").v[2])))
+    assert max(vz) <= 3.0 * 1.05
+    sim.run_for(6.0, lambda s: (_stream(g, [30.0, 0.0, 0.0])(s),
+                                vh.append(math.hypot(*s.world.body_state("grabber").v[:2]))))
+    assert max(vh) <= 12.0 * 1.05
+
+
+def test_lost_setpoint_stream_stops_the_vehicle_after_3s(make_scenario):
+    sim, g = _airborne(make_scenario())
+    g.send_body_velocity(BodyVelocityCommand(sim.t, np.array([2.0, 0.0, 0.0]), 0.0))
+    sim.run_for(2.5)
+    assert g.mode() == FlightMode.GUIDED_VELOCITY
+    assert math.hypot(*sim.world.body_state("grabber").v[:2]) > 1.5
+    sim.run_for(4.0)
+    assert g.mode() == FlightMode.HOLD
+    assert math.hypot(*sim.world.body_state("grabber").v[:2]) < 0.2
+
+
+def test_position_target_is_reached_and_land_disarms(make_scenario):
+    sim, g = _airborne(make_scenario())
+    g.send_position(PositionCommand(sim.t, np.array([4.0, -3.0, 4.0]), yaw=1.0))
+    sim.run_for(10.0)
+    st = g.state()
+    assert np.linalg.norm(st.p_W - [4.0, -3.0, 4.0]) < 0.15
+    assert st.yaw == pytest.approx(1.0, abs=0.05)
+    g.land()
+    sim.run_for(15.0)
+    assert g.mode() == FlightMode.LANDED and not g.state().armed
+    assert sim.world.body_state("grabber").p[2] < sim.world.layout.gear_height["grabber"] + 0.05
+    assert g.lidar_altitude() < 0.6
+
+
+def test_non_finite_commands_are_refused(make_scenario):
+    sim, g = _airborne(make_scenario(), settle=1.0)
+    with pytest.raises(InvalidStateError):
+        g.send_body_velocity(BodyVelocityCommand(sim.t, np.array([np.nan, 0, 0]), 0.0))
+    with pytest.raises(InvalidStateError):
+        g.arm_and_takeoff(float("nan"))
+    with pytest.raises(InvalidStateError):
+        sim.world.set_rotor_thrusts("grabber", [1.0, 1.0, float("inf"), 1.0])
