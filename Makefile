@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/aircatch world collaborative --duration 20 --video runs/demo/world.mp4 --out runs/demo
+	$(BIN)/aircatch world collaborative --duration 20 --out runs/demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -132,3 +132,23 @@ def test_size_of_an_approaching_ball_is_followed_to_capture_range():
             assert abs(track.d - f_D / r) < 0.02 * f_D / r + 1.0, (r, track.d)
     assert track.state is TrackState.CONFIRMED
     assert track.dd == pytest.approx(2.0 * f_D / r ** 2, rel=0.2)
+
+
+def test_the_gate_widens_while_coasting():
+    def confirmed_tracker() -> BallTracker:
+        tracker = BallTracker()
+        for k in range(30):
+            tracker.step(k * DT, [detection(k * DT, *truth(k * DT))])
+        return tracker
+
+    # 40 px off the prediction one frame later is no match for a confirmed track...
+    tracker = confirmed_tracker()
+    u, v, d = truth(30 * DT)
+    assert tracker.step(30 * DT, [detection(30 * DT, u + 40.0, v, d)]).state is TrackState.COASTING
+    # ...but it is after a second out of view, when the prediction is that much less certain.
+    tracker = confirmed_tracker()
+    for k in range(30, 60):
+        tracker.step(k * DT, [])
+    u, v, d = truth(60 * DT)
+    track = tracker.step(60 * DT, [detection(60 * DT, u + 40.0, v, d)])
+    assert track.state is TrackState.CONFIRMED and track.track_id == 1

@@ -357,8 +357,10 @@ class RenderConfig(StrictModel):
     multisamples: Annotated[int, Field(ge=0, le=16)] = 0
     chase_width: Annotated[int, Field(gt=0, le=4096)] = 640
     chase_height: Annotated[int, Field(gt=0, le=4096)] = 480
-    # Chase camera position (m, world); it keeps the target drone in view.
-    chase_position_m: Vec3 = (-18.0, -14.0, 9.0)
+    # Chase camera position (m, world); it keeps the target drone in view.  None places it
+    # beside the UAVs' start and the target so that all of them are in the picture.
+    chase_position_m: Vec3 | None = None
+    chase_fovy_deg: Annotated[float, Field(gt=1, lt=170)] = 55.0
 
 
 class Scenario(StrictModel):

@@ -15,12 +15,16 @@ R_BC_FORWARD = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrix R (3, 3) of a unit quaternion q = (w, x, y, z)."""
+    return np.array(quat_to_rows(q)).reshape(3, 3)
+
+
+def quat_to_rows(q) -> tuple[float, ...]:
+    """R of a unit quaternion as a row-major 9-tuple of floats: the fast path for loops that
+    run per control tick on single vehicles."""
     w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
 
 
 def yaw_to_quat(yaw: float) -> np.ndarray:

@@ -13,7 +13,7 @@ fail one or both.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -50,8 +50,8 @@ class BallDetectorParams:
     # A circle is judged only if at least this fraction of its circumference is inside the image.
     min_visible_arc: float = 0.3
     # Outline points more than this fraction of the radius (at least 1 px) inside the circle are
-    # taken as occlusion edges.  It must exceed the off-axis elongation of a sphere's image
-    # (semi-axes differ by about 6% at the edge of a 43 deg field of view).
+    # taken as occlusion edges.  It must exceed the off-axis elongation of a sphere's image: its
+    # semi-axes depart from their mean by up to 9 % in the corners of a 640x480, fy 605 px view.
     inside_tol: float = 0.1
     max_candidates: int = 16
     # Floor of the reported 1-sigma centre and diameter uncertainty (px).
@@ -64,11 +64,8 @@ class _Circle:
     cy: float
     radius: float  # px, outline radius corrected to the mask edge
     score: float
-    coverage: float
-    fill: float
-    visible: float  # fraction of the circumference inside the mask
     border_cut: bool
-    sigma_c: float  # px
+    sigma_c: float  # px, 1-sigma of each centre coordinate from the fit alone
     sigma_r: float  # px
 
 
@@ -205,16 +202,13 @@ def _circles(mask: np.ndarray, p: BallDetectorParams, strict: bool, scale: int =
         if len(pts) < 6:
             if not strict:  # too small to judge at this scale: let the full-resolution pass decide
                 (cx, cy), r = cv2.minEnclosingCircle(np.concatenate(cnts))
-                out.append(_Circle(cx, cy, r + _OUTLINE_INSET_PX, 0.0, 0.0, 0.0, 1.0, cut, 0.0, 0.0))
+                out.append(_Circle(cx, cy, r + _OUTLINE_INSET_PX, 0.0, cut, 0.0, 0.0))
             continue
         fit = fits[group[0]] if len(group) == 1 else _robust_fit(pts, p.inside_tol, strict)
         if fit is None:
             continue
-        c = _judge(mask, cnts, pts, fit, cut, p)
-        d = 2 * c.radius
-        slack = 0.0 if strict else 0.1
-        if (d_min <= d <= d_max and c.visible >= p.min_visible_arc
-                and c.coverage >= p.min_coverage - slack and c.fill >= p.min_fill - slack):
+        c = _judge(mask, cnts, pts, fit, cut, p, slack=0.0 if strict else 0.1)
+        if c is not None and d_min <= 2 * c.radius <= d_max:
             out.append(c)
     return out
 
@@ -245,7 +239,7 @@ def _group(fits: list) -> list[list[int]]:
 def _kasa(pts: np.ndarray) -> tuple[float, float, float]:
     """Algebraic least-squares circle (Kasa): x^2 + y^2 = 2 a x + 2 b y + c, R^2 = c + a^2 + b^2.
     Written with 2x2 normal equations: numpy's lstsq costs more in overhead than this arithmetic."""
-    m = pts.mean(axis=0)
+    m = pts.sum(axis=0) / len(pts)
     x, y = (pts - m).T
     z = x * x + y * y
     sxx, sxy, syy = x @ x, x @ y, y @ y
@@ -255,7 +249,7 @@ def _kasa(pts: np.ndarray) -> tuple[float, float, float]:
     sxz, syz = x @ z, y @ z
     a = 0.5 * (syy * sxz - sxy * syz) / det
     b = 0.5 * (sxx * syz - sxy * sxz) / det
-    r = np.sqrt(max(z.mean() + a * a + b * b, 0.0))
+    r = np.sqrt(max(z.sum() / len(z) + a * a + b * b, 0.0))
     return float(a + m[0]), float(b + m[1]), float(r)
 
 
@@ -292,7 +286,8 @@ def _robust_fit(pts: np.ndarray, inside_tol: float, geometric: bool = True
         # ball's outline, so a point outside is real outline that an early fit missed.
         new = res > -max(1.0, inside_tol * r)
         n_new = int(np.count_nonzero(new))
-        # Even a ball cut in half by a rod keeps 60 % of its outline on the arc.
+        # A half ball (cut by a rod) still has 60 % of its outline on the arc; what keeps less
+        # than 30 % is a polygon whose fit is creeping towards its corners.
         if n_new < max(6, 0.3 * n):
             return None
         if n_new == n_sel and np.array_equal(new, sel):
@@ -309,7 +304,8 @@ _BINS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
 
 def _judge(mask: np.ndarray, cnts: list, pts: np.ndarray, fit: tuple, cut: bool,
-           p: BallDetectorParams) -> _Circle:
+           p: BallDetectorParams, slack: float) -> _Circle | None:
+    """The circle with its score, or None when it fails a threshold (relaxed by ``slack``)."""
     cx, cy, r, res = fit
     h, w = mask.shape
     inl = np.abs(res) <= max(1.0, p.inside_tol * r)
@@ -326,15 +322,19 @@ def _judge(mask: np.ndarray, cnts: list, pts: np.ndarray, fit: tuple, cut: bool,
     # The outline can only be seen one pixel in from the mask edge (edge points were dropped).
     vis = (bx >= 1) & (by >= 1) & (bx <= w - 2) & (by <= h - 2)
     n_vis = int(np.count_nonzero(vis))
-    coverage = np.count_nonzero(hit & vis) / max(n_vis, 1)
+    coverage = float(np.count_nonzero(hit & vis) / max(n_vis, 1))
+    if n_vis < p.min_visible_arc * n_bins or coverage < p.min_coverage - slack:
+        return None
     radius = r + _OUTLINE_INSET_PX
     fill = _fill_ratio(mask.shape, cnts, cx, cy, radius)
+    if fill < p.min_fill - slack:
+        return None
     n = max(len(q), 1)
     rms = float(np.sqrt(np.mean(res[inl] ** 2))) if len(q) else radius
     visible = max(n_vis / n_bins, 1e-3)
     # Centre and radius of an n-point fit scale as rms / sqrt(n); a partial arc constrains them
     # less, hence the division by the visible fraction.
-    return _Circle(cx, cy, radius, coverage * fill, coverage, fill, n_vis / n_bins, cut,
+    return _Circle(cx, cy, radius, coverage * fill, cut,
                    float(np.sqrt(2.0 / n) * rms / visible), float(np.sqrt(1.0 / n) * rms / visible))
 
 
@@ -350,15 +350,15 @@ def _fill_ratio(shape: tuple[int, int], cnts: list, cx: float, cy: float, radius
     cv2.drawContours(blob, cnts, -1, 255, cv2.FILLED, offset=(-xa, -ya))
     # Pixels whose centre is inside the circle: the same rule that makes a pixel part of the mask
     # (cv2.circle fills its outline pixels too, which inflates small discs by a third).
-    yy, xx = np.ogrid[ya - cy:yb - cy, xa - cx:xb - cx]
-    disc = (xx * xx + yy * yy <= radius * radius)
+    yy = (np.arange(ya, yb) - cy)[:, None]
+    xx = np.arange(xa, xb) - cx
+    disc = xx * xx + yy * yy <= radius * radius
     n = int(disc.sum())
     return float(np.count_nonzero(blob[disc])) / n if n else 0.0
 
 
 def _shift(c: _Circle, dx: int, dy: int) -> _Circle:
-    return _Circle(c.cx + dx, c.cy + dy, c.radius, c.score, c.coverage, c.fill, c.visible,
-                   c.border_cut, c.sigma_c, c.sigma_r)
+    return replace(c, cx=c.cx + dx, cy=c.cy + dy)
 
 
 def _merge_boxes(boxes: list[tuple[int, int, int, int]]) -> list[tuple[int, int, int, int]]:

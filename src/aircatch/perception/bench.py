@@ -54,9 +54,11 @@ def bench_ball(n_frames: int = 300, seed: int = 0) -> dict:
 
     Returns
     -------
-    dict with ``fps`` (frames/s, detection + tracking), ``ms_per_frame``, ``detect_ms``,
-    ``track_ms``, ``centre_error_px_median`` (track centre against the painted centre),
-    ``frames_tracked`` (frames with a confirmed track) and ``n_frames``.
+    dict with ``fps`` (frames/s of wall-clock time, detection + tracking), ``fps_cpu`` (the same
+    in CPU time of this thread, which other load on a shared machine does not inflate),
+    ``ms_per_frame``, ``detect_ms``, ``track_ms`` (wall clock), ``centre_error_px_median`` (track
+    centre against the painted centre), ``frames_tracked`` (frames with a confirmed track) and
+    ``n_frames``.
     """
     frames, truth = _frames(np.random.default_rng(seed))
     detector, tracker = BallDetector(), BallTracker()
@@ -65,6 +67,7 @@ def bench_ball(n_frames: int = 300, seed: int = 0) -> dict:
     try:
         t_det = t_trk = 0.0
         errors = []
+        cpu0 = time.thread_time()
         for k in range(n_frames):
             i = k % _PERIOD
             t0 = time.perf_counter()
@@ -75,12 +78,14 @@ def bench_ball(n_frames: int = 300, seed: int = 0) -> dict:
             t_det, t_trk = t_det + t1 - t0, t_trk + t2 - t1
             if track is not None and track.state is TrackState.CONFIRMED:
                 errors.append(float(np.hypot(track.u - truth[i, 0], track.v - truth[i, 1])))
+        cpu = time.thread_time() - cpu0
     finally:
         cv2.setNumThreads(threads)
     total = t_det + t_trk
     return {
         "n_frames": n_frames,
         "fps": n_frames / total,
+        "fps_cpu": n_frames / cpu,
         "ms_per_frame": 1e3 * total / n_frames,
         "detect_ms": 1e3 * t_det / n_frames,
         "track_ms": 1e3 * t_trk / n_frames,

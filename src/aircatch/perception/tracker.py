@@ -29,10 +29,11 @@ class BallTrackerParams:
     """Noise, gating and life-cycle settings of the ball tracker."""
 
     # Square root of the white-noise acceleration spectral density of u and v (px s^-1.5):
-    # 150 follows a ball swinging at 1500 px/s^2 (a UAV yawing at 2.5 rad/s^2) within about
-    # 0.5 px and still averages detection noise.
+    # 150 follows a ball swinging at 1500 px/s^2 (a UAV yawing at 2.5 rad/s^2) with about
+    # 0.5 px rms error and still averages detection noise.
     accel_noise_uv: float = 150.0
-    # The same for d, as rel * d^2 but at least min: the image of a ball closing at range
+    # The same for d (px s^-1.5), as rel * d^2 (rel in px^-1 s^-1.5) but at least min: the
+    # image of a ball closing at range
     # acceleration a_r accelerates at d^2 a_r / (f D), and at constant closing speed d grows
     # ever faster (d'' = 2 d r'^2 / r^2), so a fixed value lags near capture.
     accel_noise_d_rel: float = 0.01

@@ -8,6 +8,7 @@ import numpy as np
 
 from aircatch.config.models import UavConfig
 from aircatch.control.mass_properties import vehicle_inertia
+from aircatch.geometry.rotations import quat_to_rows
 from aircatch.messages import BodyVelocityCommand, PositionCommand, VehicleState
 from aircatch.sensors.lidar import Lidar
 from aircatch.sensors.own_state import OwnStateSensor, to_vehicle_state
@@ -35,16 +36,13 @@ class SimVehicle(Vehicle):
         self._est = self._sensor.measure(s.p, s.v, s.q, s.omega)
 
     def _yaw(self) -> float:
-        w, x, y, z = self._est[2]
-        return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        R = quat_to_rows(self._est[2])
+        return math.atan2(R[3], R[0])
 
     def control_tick(self) -> None:
         self._measure()
         p, v, q, omega = self._est
-        w, x, y, z = q
-        R = (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-             2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-             2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+        R = quat_to_rows(q)
         yaw = math.atan2(R[3], R[0])
         self.world.set_rotor_thrusts(self.name, self.autopilot.update(self.world.t, p, v, R, omega, yaw))
 

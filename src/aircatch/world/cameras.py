@@ -32,7 +32,8 @@ class CameraRig:
         for u in sc.uavs:
             for c in u.cameras:
                 self._intr[c.name] = intrinsics_from_fovy(c.width, c.height, c.fovy_deg)
-        self._intr[CHASE_CAMERA] = intrinsics_from_fovy(sc.render.chase_width, sc.render.chase_height, 50.0)
+        self._intr[CHASE_CAMERA] = intrinsics_from_fovy(sc.render.chase_width, sc.render.chase_height,
+                                                        sc.render.chase_fovy_deg)
         self._ids = {n: self._cam_id(n) for n in self._intr}
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self._scene_option = mujoco.MjvOption()

@@ -241,6 +241,30 @@ def _objects(world: ET.Element, sc: Scenario) -> None:
         _el(world, "geom", name=o.name, type_="box", pos=(x, y, z), quat=q, size=o.size_m, rgba=o.rgba)
 
 
+def look_at_rotation(eye, target) -> np.ndarray:
+    """OpenCV camera axes (columns: right, down, forward) of a camera at ``eye`` looking at
+    ``target``, image upright (world z up)."""
+    f = np.asarray(target, float) - np.asarray(eye, float)
+    f /= np.linalg.norm(f)
+    r = np.cross(f, [0.0, 0.0, 1.0])
+    r /= np.linalg.norm(r)
+    return np.column_stack([r, np.cross(f, r), f])
+
+
+def chase_view(sc: Scenario) -> tuple[tuple[float, float, float], np.ndarray]:
+    """Where the chase camera stands and what it looks at: the middle of the UAVs' starts and
+    the target's pattern, from the south, far enough back for all of them to fit in view (or
+    from the configured spot)."""
+    pts = np.array([u.start_m for u in sc.uavs] + [sc.target.pattern.center_m])
+    mid = pts.mean(axis=0)
+    mid[2] = 0.5 * float(pts[:, 2].max())
+    if sc.render.chase_position_m is not None:
+        return sc.render.chase_position_m, mid
+    spread = float(max(np.ptp(pts[:, 0]), np.ptp(pts[:, 1])) + 6.0)
+    back = 0.5 * spread / math.tan(math.radians(sc.render.chase_fovy_deg) / 2) * 1.3 + 3.0
+    return (float(mid[0]), float(mid[1] - back), float(pts[:, 2].max()) + 3.0), mid
+
+
 def build_mjcf(sc: Scenario) -> tuple[str, Layout]:
     """MJCF text of the scenario's world and the layout facts the world needs."""
     layout = Layout()
@@ -267,8 +291,9 @@ def build_mjcf(sc: Scenario) -> tuple[str, Layout]:
         diffuse=(0.7, 0.7, 0.68), castshadow="true" if sc.render.shadows else "false")
     _el(wb, "geom", name="ground", type_="plane", size=(sc.arena.size_x, sc.arena.size_y, 0.1),
         material="ground", friction=(1.0, 0.01, 0.001))
-    _el(wb, "camera", name=CHASE_CAMERA, pos=sc.render.chase_position_m, mode="targetbody",
-        target=sc.target.name, fovy=50)
+    pos, look_at = chase_view(sc)
+    _el(wb, "camera", name=CHASE_CAMERA, pos=pos, quat=mujoco_camera_quat(look_at_rotation(pos, look_at)),
+        fovy=sc.render.chase_fovy_deg)
     actuators = ET.Element("actuator")
     contacts = ET.Element("contact")
     for u in sc.uavs:

@@ -17,6 +17,7 @@ import numpy as np
 from aircatch.config.models import Role, Scenario
 from aircatch.control.multirotor import ControlTarget, MultirotorController
 from aircatch.errors import InvalidStateError, WorldError
+from aircatch.geometry.rotations import quat_to_rows
 from aircatch.messages import Event, EventKind
 from aircatch.world import aero
 from aircatch.world.mjcf import BALL, BALL_ATTACH, RACK_GROUP, build_mjcf
@@ -41,13 +42,6 @@ class BodyState:
     q: tuple[float, float, float, float]
     R: tuple[float, ...]
     omega: tuple[float, float, float]
-
-
-def _quat_R(q) -> tuple[float, ...]:
-    w, x, y, z = q
-    return (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
 
 
 class World:
@@ -104,8 +98,10 @@ class World:
 
         self.events: list[Event] = []
         mujoco.mj_forward(m, self.data)
-        # Contacts present at the start (UAVs standing on the ground) are not events.
         self._touching: set[int] = set(self._contact_codes())
+        # A UAV touching the ground is an event only once it has flown: standing on the ground
+        # at the start, as its feet settle, is not.
+        self._airborne = {name: False for name in self.uav_names}
         self._switch_closed = {name: False for name in self._arm}
         self._outside = {name: False for name in self.uav_names}
         self.ball_attached = True
@@ -155,7 +151,7 @@ class World:
         qp = self.data.qpos[qa:qa + 7].tolist()
         qv = self.data.qvel[va:va + 6].tolist()
         q = tuple(qp[3:])
-        return BodyState(tuple(qp[:3]), tuple(qv[:3]), q, _quat_R(q), tuple(qv[3:]))
+        return BodyState(tuple(qp[:3]), tuple(qv[:3]), q, quat_to_rows(q), tuple(qv[3:]))
 
     def pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """(p_W (3,), R_WB (3, 3)) of a named free body."""
@@ -432,6 +428,10 @@ class World:
             kind, subject, other = EventKind.COLLISION, self._owner_name(b), self._owner_name(a)
         elif a == _GROUND and (b >= _FIRST_UAV or b in (_BALL, _TARGET)):
             kind, subject, other = EventKind.GROUND_CONTACT, self._owner_name(b), "ground"
+            if b >= _FIRST_UAV:
+                if not self._airborne[subject]:
+                    return
+                self._airborne[subject] = False
         else:
             return
         self.events.append(Event(self.t, kind, subject, f"touched {other}"))
@@ -440,6 +440,8 @@ class World:
         ar = self.scenario.arena
         for n in self.uav_names:
             x, y, z = self.body_state(n).p
+            if z > self.layout.gear_height[n] + 0.3:
+                self._airborne[n] = True
             out = abs(x) > ar.size_x / 2 or abs(y) > ar.size_y / 2 or z > ar.height
             if out and not self._outside[n]:
                 self.events.append(Event(self.t, EventKind.GEOFENCE_BREACH, n,

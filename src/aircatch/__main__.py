@@ -1,0 +1,5 @@
+import sys
+
+from aircatch.cli import main
+
+sys.exit(main())

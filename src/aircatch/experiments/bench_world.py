@@ -1,0 +1,77 @@
+"""`aircatch bench world`: real-time factor of the simulated world.
+
+Two figures on one core: physics and control of three UAVs (plus the target drone) headless, and
+the same with three 640x480 cameras rendering at 30 Hz.  The UAVs fly a velocity pattern so the
+controllers and wind work as in a mission.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from aircatch.config import load_scenario
+from aircatch.config.models import Scenario
+from aircatch.experiments.simulation import Simulation
+from aircatch.messages import BodyVelocityCommand
+
+
+def bench_scenario() -> Scenario:
+    """The collaborative scenario with a second tracker: three UAVs, three cameras."""
+    sc = load_scenario("collaborative")
+    tracker = next(u for u in sc.uavs if u.role.value == "tracker")
+    extra = tracker.model_copy(update={"name": "tracker2", "start_m": (-12.0, 0.0, 0.0), "cameras": ()})
+    return sc.model_copy(update={"uavs": (*sc.uavs, extra)})
+
+
+def _fly(sim: Simulation, seconds: float, render=None) -> float:
+    """Wall time to simulate ``seconds`` with the UAVs circling slowly."""
+    period = 1.0 / sim.scenario.sim.camera_rate_hz
+    next_frame = sim.t
+    t0 = time.perf_counter()
+    n = int(round(seconds / sim.dt))
+    for k in range(n):
+        if k % 5 == 0:
+            for i, v in enumerate(sim.vehicles.values()):
+                phase = 0.2 * sim.t + i
+                v.send_body_velocity(BodyVelocityCommand(
+                    sim.t, np.array([2.0 * math.cos(phase), 2.0 * math.sin(phase), 0.0]), 0.1))
+        sim.step()
+        if render is not None and sim.t >= next_frame:
+            next_frame += period
+            render()
+    return time.perf_counter() - t0
+
+
+def bench_world(seconds: float = 20.0, render_seconds: float = 5.0) -> dict:
+    """Real-time factors of physics + control alone and with three cameras rendering."""
+    sc = bench_scenario()
+    sim = Simulation(sc)
+    for v in sim.vehicles.values():
+        v.arm_and_takeoff(v.cfg.hold_altitude_m)
+    sim.run_for(6.0)
+    wall = _fly(sim, seconds)
+    out = {"uavs": len(sc.uavs), "physics_rate_hz": sc.sim.physics_rate_hz,
+           "control_rate_hz": sc.sim.control_rate_hz,
+           "physics_control_rtf": seconds / wall,
+           "physics_control_us_per_sim_s": wall / seconds * 1e6}
+    from aircatch.world.cameras import CameraRig
+
+    rig = CameraRig(sim.world)
+    names = rig.names
+    rig.render(names[0])
+    wall = _fly(sim, render_seconds, render=lambda: [rig.render(n) for n in names])
+    out.update({"cameras": len(names), "camera_rate_hz": sc.sim.camera_rate_hz,
+                "resolution": "640x480", "with_cameras_rtf": render_seconds / wall,
+                "render_ms_per_frame": _render_ms(rig, names)})
+    rig.close()
+    return out
+
+
+def _render_ms(rig, names, n: int = 30) -> float:
+    t0 = time.perf_counter()
+    for _ in range(n):
+        rig.render(names[0])
+    return (time.perf_counter() - t0) / n * 1e3

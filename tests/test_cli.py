@@ -1,0 +1,52 @@
+"""Every command's happy path runs, and bad input ends in one line and exit status 2."""
+
+import json
+
+import imageio_ffmpeg
+import pytest
+
+from aircatch.cli import main
+from aircatch.experiments.bench_world import bench_world
+
+
+def test_scenarios_lists_the_paper_experiments(capsys):
+    assert main(["scenarios", "--json"]) == 0
+    names = json.loads(capsys.readouterr().out)
+    assert {"static", "moving", "collaborative"} <= set(names)
+
+
+def test_validate_good_and_bad_files(tmp_path, capsys):
+    good = tmp_path / "good.yaml"
+    good.write_text("name: g\nuavs: [{name: a}]\n")
+    assert main(["validate", str(good)]) == 0
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: b\nuavs: [{name: a, airframe: {mass_kg: -1}}]\n")
+    assert main(["validate", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "uavs.0.airframe.mass_kg" in err[0]
+
+
+@pytest.mark.slow
+def test_world_command_writes_video_plot_and_summary(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["world", "collaborative", "--duration", "1.0", "--seed", "2", "--out", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["seed"] == 2 and summary["ball_attached"] is True
+    assert json.loads((out / "summary.json").read_text())["duration_s"] == pytest.approx(1.0)
+    assert (out / "trajectory.png").stat().st_size > 10_000
+    reader = imageio_ffmpeg.read_frames(str(out / "world.mp4"))
+    meta = next(reader)
+    assert meta["size"] == (960, 720)
+    assert sum(1 for _ in reader) == summary["video_frames"] >= 29
+
+
+def test_unknown_scenario_is_one_line_error(capsys):
+    assert main(["world", "nowhere", "--duration", "1"]) == 2
+    assert "unknown scenario" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_bench_world_reports_figures():
+    r = bench_world(seconds=1.0, render_seconds=0.3)
+    assert r["uavs"] == 3 and r["cameras"] == 3
+    assert r["physics_control_rtf"] > 0 and r["with_cameras_rtf"] > 0
