@@ -8,7 +8,7 @@ import pytest
 
 from aircatch.errors import InvalidStateError
 from aircatch.experiments.simulation import Simulation
-from aircatch.messages import BodyVelocityCommand, PositionCommand
+from aircatch.messages import BodyVelocityCommand, EventKind, PositionCommand
 from aircatch.vehicle.interface import FlightMode
 
 
@@ -108,6 +108,8 @@ def test_position_target_is_reached_and_land_disarms(make_scenario):
     assert g.mode() == FlightMode.LANDED and not g.state().armed
     assert sim.world.body_state("grabber").p[2] < sim.world.layout.gear_height["grabber"] + 0.05
     assert g.lidar_altitude() < 0.6
+    touchdown = [e for e in sim.world.events if e.kind == EventKind.GROUND_CONTACT]
+    assert len(touchdown) == 1 and touchdown[0].subject == "grabber"
 
 
 def test_non_finite_commands_are_refused(make_scenario):

@@ -195,7 +195,7 @@ class ManipulatorConfig(StrictModel):
     ring_inner_radius_m: Pos = 0.16
     ring_tube_radius_m: Pos = 0.01
     claw_length_m: Pos = 0.12
-    claw_count: Annotated[int, Field(ge=3, le=16)] = 8
+    claw_count: Annotated[int, Field(ge=3, le=16)] = 6
     basket_depth_m: Pos = 0.3
     # Axis of the basket pitched down towards its base so a caught ball rolls in, not out.
     basket_tilt_deg: Annotated[float, Field(ge=0, le=45)] = 12.0

@@ -126,7 +126,7 @@ def _manipulator(body: ET.Element, name: str, m: ManipulatorConfig) -> ET.Elemen
              quat=_quat_of(euler_to_matrix(0.0, -tilt, 0.0)))
     R = m.ring_inner_radius_m + m.ring_tube_radius_m
     rgba_ring = (0.9, 0.75, 0.1, 1)
-    n_ring = 16
+    n_ring = 12
     for i in range(n_ring):
         a0, a1 = 2 * math.pi * i / n_ring, 2 * math.pi * (i + 1) / n_ring
         _el(ee, "geom", name=f"{name}_ring{i}", type_="capsule",
@@ -139,7 +139,7 @@ def _manipulator(body: ET.Element, name: str, m: ManipulatorConfig) -> ET.Elemen
         _el(ee, "geom", name=f"{name}_claw{j}", type_="capsule",
             fromto=(0, R * math.cos(a), R * math.sin(a), m.claw_length_m, r1 * math.cos(a), r1 * math.sin(a)),
             size=0.006, rgba=rgba_ring, mass=0)
-    n_wall = 12
+    n_wall = 8
     half_chord = R * math.tan(math.pi / n_wall) + 0.004
     for k in range(n_wall):
         a = 2 * math.pi * k / n_wall
@@ -270,7 +270,9 @@ def build_mjcf(sc: Scenario) -> tuple[str, Layout]:
     layout = Layout()
     root = ET.Element("mujoco", model=sc.name)
     _el(root, "compiler", angle="radian", autolimits="true")
-    _el(root, "option", timestep=1.0 / sc.sim.physics_rate_hz, integrator="implicitfast",
+    # MuJoCo's Euler treats joint damping implicitly and contacts are solved implicitly anyway;
+    # implicitfast would only add velocity derivatives of forces this model does not have.
+    _el(root, "option", timestep=1.0 / sc.sim.physics_rate_hz, integrator="Euler",
         density=0.0, viscosity=0.0,)
     vis = _el(root, "visual")
     w = max([sc.render.chase_width] + [c.width for u in sc.uavs for c in u.cameras])
