@@ -204,6 +204,27 @@ class ManipulatorConfig(StrictModel):
     switch_gap_m: Pos = 0.03
 
 
+class GuidanceConfig(StrictModel):
+    """Gains and limits of the image-based guidance, eqs. 1-3 of the paper.  The paper gives no
+    values ("gains selected based on the dynamics"); these were tuned in this simulator."""
+
+    # Eq. 1: yaw rate (rad/s) per pixel of horizontal error, and per pixel/s of its rate.
+    kp_psi: NonNeg = 0.004
+    kd_psi: NonNeg = 0.0008
+    # Eq. 2: climb rate (m/s) per pixel of vertical error, and per pixel/s.
+    kp_z: NonNeg = 0.006
+    kd_z: NonNeg = 0.001
+    # Eq. 3: forward speed (m/s) per metre of range error, and per m/s of range rate.
+    kp_r: NonNeg = 0.6
+    kd_r: NonNeg = 0.3
+    # Range to hold (m) when only tracking.
+    range_setpoint_m: NonNeg = 4.0
+    max_yaw_rate_deg_s: Pos = 45.0
+    max_climb_mps: Pos = 1.5
+    max_forward_mps: Pos = 3.0
+    max_backward_mps: Pos = 1.5
+
+
 class UavConfig(StrictModel):
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z][A-Za-z0-9_]*$")]
     role: Role = Role.IDLE
@@ -214,6 +235,7 @@ class UavConfig(StrictModel):
     airframe: AirframeConfig = AirframeConfig()
     autopilot: AutopilotConfig = AutopilotConfig()
     sensors: SensorNoiseConfig = SensorNoiseConfig()
+    guidance: GuidanceConfig = GuidanceConfig()
     manipulator: ManipulatorConfig | None = None
     cameras: tuple[CameraConfig, ...] = ()
 

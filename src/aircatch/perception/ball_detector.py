@@ -119,7 +119,7 @@ class BallDetector:
         found: list[_Circle] = []
         for box in self._candidates(area):
             bx, by, bw, bh = box
-            mask = self._mask(area[by:by + bh, bx:bx + bw], bw >= 12 and bh >= 12)
+            mask = self._mask(area[by:by + bh, bx:bx + bw], True, bw >= 12 and bh >= 12)
             for c in _circles(mask, self.params, strict=True):
                 found.append(_shift(c, bx, by))
         return [self._detection(c, t, x0, y0) for c in _suppress(found)]
@@ -137,7 +137,7 @@ class BallDetector:
             return xa, ya, None
         return xa, ya, img[ya:yb, xa:xb]
 
-    def _mask(self, rgb: np.ndarray, open_: bool) -> np.ndarray:
+    def _mask(self, rgb: np.ndarray, close: bool, open_: bool) -> np.ndarray:
         p = self.params
         # Converting the RGB frame as if it were BGR swaps red and blue, which maps hue h to
         # 120 - h (mod 180): both red bands, [0, hue_low_max] and [hue_high_min, 179], become the
@@ -146,7 +146,10 @@ class BallDetector:
         mask = cv2.inRange(hsv, (120 - p.hue_low_max, p.sat_min, p.val_min), (300 - p.hue_high_min, 255, 255))
         # Close fills pixel-sized holes from noise and the thinnest occluders; open (only on
         # windows big enough not to erase a small ball) removes speckle and hair-thin red lines.
-        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._k3)
+        # Neither on the downscaled search image, where closing would join a ball to a red
+        # object a few pixels away.
+        if close:
+            mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._k3)
         if open_:
             mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._k3)
         return mask
@@ -158,7 +161,7 @@ class BallDetector:
         s = p.search_scale if min(h, w) >= 32 * p.search_scale else 1
         small = area if s == 1 else cv2.resize(area, (w // s, h // s), interpolation=cv2.INTER_AREA)
         sx, sy = w / small.shape[1], h / small.shape[0]
-        circles = _circles(self._mask(small, False), p, strict=False, scale=s)
+        circles = _circles(self._mask(small, False, False), p, strict=False, scale=s)
         boxes = []
         for c in sorted(circles, key=lambda c: -c.score)[:p.max_candidates]:
             # The small-scale circle is coarse: leave room for its error and the morphology.
@@ -270,33 +273,6 @@ def _geometric(pts: np.ndarray, cx: float, cy: float, r: float) -> tuple[float, 
     return float(cx), float(cy), float(abs(r))
 
 
-def _seed(pts: np.ndarray, inside_tol: float) -> tuple[float, float, float]:
-    """Start of the robust fit: of the circle through all points and the circles through point
-    triples along stretches of the outline, the one most points lie on.  A fit to all points
-    alone can settle on a wrong circle when straight occlusion or border edges make up much of
-    the outline (a quarter ball cut by the border and a rod)."""
-    n = len(pts)
-    cands = [_kasa(pts)]
-    if n >= 24:
-        start = (np.arange(8) * n) // 8
-        tri = np.concatenate([np.stack([start, start + span // 2, start + span], axis=1) % n
-                              for span in (n // 6, n // 3)])
-        a, b, c = pts[tri[:, 0]], pts[tri[:, 1]], pts[tri[:, 2]]
-        # Circumcentre of each triple: |U - a| = |U - b| = |U - c|
-        ab, ac = b - a, c - a
-        den = 2.0 * (ab[:, 0] * ac[:, 1] - ab[:, 1] * ac[:, 0])
-        ok = np.abs(den) > 1e-6
-        nab, nac = (ab * ab).sum(axis=1), (ac * ac).sum(axis=1)
-        ux = (ac[ok, 1] * nab[ok] - ab[ok, 1] * nac[ok]) / den[ok]
-        uy = (ab[ok, 0] * nac[ok] - ac[ok, 0] * nab[ok]) / den[ok]
-        cands += list(zip(a[ok, 0] + ux, a[ok, 1] + uy, np.hypot(ux, uy)))
-    c = np.array(cands)
-    res = np.hypot(pts[None, :, 0] - c[:, :1], pts[None, :, 1] - c[:, 1:2]) - c[:, 2:]
-    support = (np.abs(res) <= np.maximum(1.0, inside_tol * c[:, 2:])).sum(axis=1)
-    cx, cy, r = c[int(np.argmax(support))]
-    return float(cx), float(cy), float(r)
-
-
 def _robust_fit(pts: np.ndarray, inside_tol: float, geometric: bool = True
                 ) -> tuple[float, float, float, np.ndarray] | None:
     """Circle (cx, cy, r) fitted to the outermost outline, and the residuals of all points.
@@ -304,10 +280,10 @@ def _robust_fit(pts: np.ndarray, inside_tol: float, geometric: bool = True
     few points are left or the outline is mostly inside its own circle (not a ball)."""
     n = len(pts)
     x, y = pts[:, 0], pts[:, 1]
-    cx, cy, r = _seed(pts, inside_tol)
     sel = np.ones(n, bool)
-    n_sel = -1
+    n_sel = n
     for _ in range(8):
+        cx, cy, r = _kasa(pts[sel])
         res = np.hypot(x - cx, y - cy) - r
         # Only points inside are dropped: occlusion and border chords are always inside the
         # ball's outline, so a point outside is real outline that an early fit missed.
@@ -320,7 +296,6 @@ def _robust_fit(pts: np.ndarray, inside_tol: float, geometric: bool = True
         if n_new == n_sel and np.array_equal(new, sel):
             break
         sel, n_sel = new, n_new
-        cx, cy, r = _kasa(pts[sel])
     if geometric:
         cx, cy, r = _geometric(pts[sel], cx, cy, r)
         res = np.hypot(x - cx, y - cy) - r
