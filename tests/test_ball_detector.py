@@ -113,6 +113,7 @@ def test_red_things_that_are_not_round_are_rejected(detector, rng):
     img[400:, :] = RED * 0.8  # a big red roof cut by the image border
     yy, xx = np.mgrid[:H, :W]
     img[((xx - 520) / 60.0) ** 2 + ((yy - 150) / 20.0) ** 2 <= 1] = RED  # a 3:1 ellipse
+    img[np.abs(xx - 80) + np.abs(yy - 300) <= 25] = RED  # a box seen corner-on (a diamond)
     assert detector.detect(to_u8(img, rng)) == []
     draw_ball(img, 250.4, 200.2, 40)
     dets = detector.detect(to_u8(img, rng))

@@ -74,3 +74,39 @@ def test_flying_into_the_target_drone_is_a_collision(make_scenario):
     sim.run_for(5.0, lambda s: g.send_body_velocity(BodyVelocityCommand(s.t, np.array([2.0, 0, 0]), 0.0)))
     hits = [e for e in sim.world.events if e.kind == EventKind.COLLISION]
     assert hits and hits[0].subject == "grabber" and "target" in hits[0].detail
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("speed", [1.0, 2.0])
+def test_grabber_flown_into_the_hanging_ball_knocks_it_off_and_lands_with_it(make_scenario, speed):
+    from aircatch.messages import PositionCommand
+
+    sc = make_scenario(target={"pattern": {"type": "hover", "center_m": [6.0, 0.0, 8.0]}})
+    sim = Simulation(sc)
+    g, w = sim.vehicles["grabber"], sim.world
+    g.arm_and_takeoff(5.0)
+    g.set_arm_extension(0.45)
+    sim.run_for(6.0)
+    p_e, _ = w.ee_pose("grabber")
+    ring_offset = p_e - w.pose("grabber")[0]
+    # Ring 1.5 m behind the ball on its axis, then straight through it (truth-based alignment:
+    # this tests the contact physics, not the guidance).
+    goal = w.ball_position() - ring_offset
+    g.send_position(PositionCommand(sim.t, goal - np.array([1.5, 0.0, 0.0]), yaw=0.0))
+    sim.run_for(8.0)
+
+    def approach(s):
+        e = goal - np.array(w.body_state("grabber").p)
+        v = [speed, 1.5 * e[1], 1.5 * e[2]] if w.ball_attached else [0.0, 0.0, 0.0]
+        g.send_body_velocity(BodyVelocityCommand(s.t, np.array(v), 0.0))
+
+    sim.run_for(4.0, approach)
+    released = [e for e in w.events if e.kind == EventKind.BALL_RELEASED]
+    assert len(released) == 1 and released[0].value > 3.0
+    assert w.grab_switch("grabber")
+    assert not [e for e in w.events if e.kind == EventKind.COLLISION]
+    g.set_arm_extension(0.0)
+    sim.run_for(3.0, lambda s: g.send_body_velocity(BodyVelocityCommand(s.t, np.array([-0.3, 0, 0]), 0.0)))
+    g.land()
+    sim.run_for(15.0)
+    assert g.mode().value == "landed" and w.grab_switch("grabber")

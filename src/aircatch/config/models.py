@@ -140,6 +140,8 @@ class AutopilotConfig(StrictModel):
     # Limit of the rate integrator (rad/s^2 of angular acceleration).
     rate_rp_imax: NonNeg = 200.0
     rate_yaw_p: Pos = 15.0
+    # Share of the rotors' torque the attitude loop may use for angular acceleration.
+    attitude_accel_share: Annotated[float, Field(gt=0, le=1)] = 0.5
     # Yaw-rate commands are shaped with this angular acceleration (ArduCopter ATC_ACCEL_Y_MAX).
     yaw_accel_max_deg_s2: Pos = 270.0
     max_speed_xy_mps: Pos = 12.0
@@ -196,6 +198,9 @@ class ManipulatorConfig(StrictModel):
     ring_tube_radius_m: Pos = 0.01
     claw_length_m: Pos = 0.12
     claw_count: Annotated[int, Field(ge=3, le=16)] = 6
+    # Half-angle of the slot along the top of the ring and basket for the rod (deg); the
+    # slot (2 R sin of it, 13 cm by default) must stay narrower than the ball.
+    slot_half_angle_deg: Annotated[float, Field(gt=0, lt=60)] = 22.5
     basket_depth_m: Pos = 0.3
     # Axis of the basket pitched down towards its base so a caught ball rolls in, not out.
     basket_tilt_deg: Annotated[float, Field(ge=0, le=45)] = 12.0

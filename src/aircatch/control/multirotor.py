@@ -72,6 +72,15 @@ class MultirotorController:
         self.t_max = max_rotor_thrust(airframe)
         self.M = [tuple(float(x) for x in row) for row in mixer_matrix(airframe)]
         self.tan_tilt = math.tan(math.radians(autopilot.max_tilt_deg))
+        # Largest roll/pitch/yaw torques the rotors can give about the hover point (N m).
+        pos, _ = rotor_layout(airframe)
+        arm_y, arm_x = float(np.abs(pos[:, 1]).max()), float(np.abs(pos[:, 0]).max())
+        self.tau_max = (2 * self.t_max * arm_y, 2 * self.t_max * arm_x,
+                        2 * self.t_max * airframe.moment_constant_m)
+        # Angular acceleration the attitude loop may ask for: a share of what the torque gives,
+        # the rest kept for holding the collective (ArduCopter's ATC_ACCEL_*_MAX).
+        share = autopilot.attitude_accel_share
+        self.alpha_max = tuple(share * t / j for t, j in zip(self.tau_max, self.J))
         self.yaw_rate_max = math.radians(autopilot.max_yaw_rate_deg_s)
         # Integrated acceleration correction (m/s^2) of the velocity PID, world frame.
         self.i_xy = [0.0, 0.0]
@@ -192,10 +201,12 @@ class MultirotorController:
         e12 = b2x * R[2] + b2y * R[5] + b2z * R[8]
         e20 = b3x * R[0] + b3y * R[3] + b3z * R[6]
         e21 = b3x * R[1] + b3y * R[4] + b3z * R[7]
-        wx_d = -ap.angle_p * 0.5 * (e21 - e12)
-        wy_d = -ap.angle_p * 0.5 * (e02 - e20)
+        am = self.alpha_max
+        wx_d = _sqrt_controller(-0.5 * (e21 - e12), ap.angle_p, am[0])
+        wy_d = _sqrt_controller(-0.5 * (e02 - e20), ap.angle_p, am[1])
         wmax = self.yaw_rate_max
-        wz_d = min(wmax, max(-wmax, -ap.yaw_p * 0.5 * (e10 - e01) + target.yaw_rate_ff))
+        wz_d = min(wmax, max(-wmax, _sqrt_controller(-0.5 * (e10 - e01), ap.yaw_p, am[2])
+                             + target.yaw_rate_ff))
 
         # Rate loop: angular acceleration demand alpha = kp e + kd de/dt, torque = J alpha, so
         # the gains are independent of the airframe's inertia.
@@ -209,10 +220,10 @@ class MultirotorController:
         irx = min(lim, max(-lim, self.i_rate[0] + ap.rate_rp_i * erx * dt))
         iry = min(lim, max(-lim, self.i_rate[1] + ap.rate_rp_i * ery * dt))
         self.i_rate = (irx, iry)
-        J = self.J
-        tx = J[0] * (ap.rate_rp_p * erx + irx + kdr * (erx - prx))
-        ty = J[1] * (ap.rate_rp_p * ery + iry + kdr * (ery - pry))
-        tz = J[2] * ap.rate_yaw_p * (wz_d - omega[2])
+        J, tm = self.J, self.tau_max
+        tx = _clip(J[0] * (ap.rate_rp_p * erx + irx + kdr * (erx - prx)), 0.8 * tm[0])
+        ty = _clip(J[1] * (ap.rate_rp_p * ery + iry + kdr * (ery - pry)), 0.8 * tm[1])
+        tz = _clip(J[2] * ap.rate_yaw_p * (wz_d - omega[2]), 0.8 * tm[2])
         return self._mix(thrust, tx, ty, tz)
 
     def _mix(self, T: float, tx: float, ty: float, tz: float) -> tuple[float, float, float, float]:
@@ -225,3 +236,17 @@ class MultirotorController:
             shift = min(hi - tmax, max(0.0, lo))
             f = [x - shift for x in f]
         return tuple(min(tmax, max(0.0, x)) for x in f)
+
+
+def _clip(x: float, lim: float) -> float:
+    return lim if x > lim else -lim if x < -lim else x
+
+
+def _sqrt_controller(error: float, p: float, accel_max: float) -> float:
+    """ArduPilot's sqrt_controller: P near zero, and beyond the point where P would ask for
+    more than ``accel_max`` to stop in time, the rate that decelerates at exactly accel_max."""
+    linear = accel_max / (p * p)
+    if abs(error) <= linear:
+        return p * error
+    rate = math.sqrt(2.0 * accel_max * (abs(error) - 0.5 * linear))
+    return rate if error > 0 else -rate

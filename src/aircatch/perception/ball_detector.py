@@ -47,6 +47,9 @@ class BallDetectorParams:
     # (inside the image) that red pixels must fill.  A square reaches about 0.5 and 0.64.
     min_coverage: float = 0.7
     min_fill: float = 0.75
+    # ... and their product, the score: a ball behind a rod scores about 0.85, a small red square
+    # that passes both thresholds about 0.6-0.75.
+    min_score: float = 0.75
     # A circle is judged only if at least this fraction of its circumference is inside the image.
     min_visible_arc: float = 0.3
     # Outline points more than this fraction of the radius (at least 1 px) inside the circle are
@@ -210,7 +213,7 @@ def _circles(mask: np.ndarray, p: BallDetectorParams, strict: bool, scale: int =
         fit = fits[group[0]] if len(group) == 1 else _robust_fit(pts, p.inside_tol, strict)
         if fit is None:
             continue
-        c = _judge(mask, cnts, pts, fit, cut, p, slack=0.0 if strict else 0.1)
+        c = _judge(mask, cnts, pts, fit, cut, p, relaxed=not strict)
         if c is not None and d_min <= 2 * c.radius <= d_max:
             out.append(c)
     return out
@@ -307,8 +310,10 @@ _BINS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
 
 def _judge(mask: np.ndarray, cnts: list, pts: np.ndarray, fit: tuple, cut: bool,
-           p: BallDetectorParams, slack: float) -> _Circle | None:
-    """The circle with its score, or None when it fails a threshold (relaxed by ``slack``)."""
+           p: BallDetectorParams, relaxed: bool) -> _Circle | None:
+    """The circle with its score, or None when it fails a threshold.  ``relaxed`` lowers the
+    thresholds for the coarse candidate pass, where small balls are only a few pixels across."""
+    slack = 0.1 if relaxed else 0.0
     cx, cy, r, res = fit
     h, w = mask.shape
     inl = np.abs(res) <= max(1.0, p.inside_tol * r)
@@ -330,7 +335,7 @@ def _judge(mask: np.ndarray, cnts: list, pts: np.ndarray, fit: tuple, cut: bool,
         return None
     radius = r + _OUTLINE_INSET_PX
     fill = _fill_ratio(mask.shape, cnts, cx, cy, radius)
-    if fill < p.min_fill - slack:
+    if fill < p.min_fill - slack or (not relaxed and coverage * fill < p.min_score):
         return None
     n = max(len(q), 1)
     rms = float(np.sqrt(np.mean(res[inl] ** 2))) if len(q) else radius

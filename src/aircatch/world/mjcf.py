@@ -126,14 +126,20 @@ def _manipulator(body: ET.Element, name: str, m: ManipulatorConfig) -> ET.Elemen
              quat=_quat_of(euler_to_matrix(0.0, -tilt, 0.0)))
     R = m.ring_inner_radius_m + m.ring_tube_radius_m
     rgba_ring = (0.9, 0.75, 0.1, 1)
+    # The ring and the basket are open along the top, a slot narrower than the ball through
+    # which the rod slides as the ball goes in: the rod never snags on the ring's rim, and the
+    # base pushes the ball off the rod deep inside the basket.
+    slot = math.radians(m.slot_half_angle_deg)
+    arc0, arc = math.pi / 2 + slot, 2 * math.pi - 2 * slot
     n_ring = 12
     for i in range(n_ring):
-        a0, a1 = 2 * math.pi * i / n_ring, 2 * math.pi * (i + 1) / n_ring
+        a0, a1 = arc0 + arc * i / n_ring, arc0 + arc * (i + 1) / n_ring
         _el(ee, "geom", name=f"{name}_ring{i}", type_="capsule",
             fromto=(0, R * math.cos(a0), R * math.sin(a0), 0, R * math.cos(a1), R * math.sin(a1)),
             size=m.ring_tube_radius_m, rgba=rgba_ring, mass=0)
     for j in range(m.claw_count):
-        a = 2 * math.pi * (j + 0.5) / m.claw_count
+        # The first and last claws stand at the slot's edges, where the rod passes.
+        a = arc0 + arc * j / (m.claw_count - 1)
         # Claws flare outwards by about 15 degrees: a funnel that guides the ball into the ring.
         r1 = R + m.claw_length_m * 0.27
         _el(ee, "geom", name=f"{name}_claw{j}", type_="capsule",
@@ -143,6 +149,8 @@ def _manipulator(body: ET.Element, name: str, m: ManipulatorConfig) -> ET.Elemen
     half_chord = R * math.tan(math.pi / n_wall) + 0.004
     for k in range(n_wall):
         a = 2 * math.pi * k / n_wall
+        if abs(math.remainder(a - math.pi / 2, 2 * math.pi)) < slot:
+            continue
         Rk = euler_to_matrix(a, 0.0, 0.0)
         _el(ee, "geom", name=f"{name}_wall{k}", type_="box",
             pos=(-m.basket_depth_m / 2, (R + 0.008) * math.cos(a), (R + 0.008) * math.sin(a)),
