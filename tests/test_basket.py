@@ -95,14 +95,26 @@ def test_grabber_flown_into_the_hanging_ball_knocks_it_off_and_lands_with_it(mak
     g.send_position(PositionCommand(sim.t, goal - np.array([1.5, 0.0, 0.0]), yaw=0.0))
     sim.run_for(8.0)
 
+    released_at = []
+
     def approach(s):
+        # Through the ball at constant speed; once it is off, brake gently (0.5 m/s^2): a
+        # passive basket open at the front keeps the ball only while the braking is slower than
+        # its floor's slope holds it (g sin 12 deg = 2 m/s^2).
         e = goal - np.array(w.body_state("grabber").p)
-        v = [speed, 1.5 * e[1], 1.5 * e[2]] if w.ball_attached else [0.0, 0.0, 0.0]
+        if w.ball_attached:
+            v = [speed, 1.5 * e[1], 1.5 * e[2]]
+        else:
+            released_at.append(s.t) if not released_at else None
+            v = [max(0.0, speed - 0.5 * (s.t - released_at[0])), 0.0, 0.0]
         g.send_body_velocity(BodyVelocityCommand(s.t, np.array(v), 0.0))
 
-    sim.run_for(4.0, approach)
+    sim.run_for(6.0, approach)
     released = [e for e in w.events if e.kind == EventKind.BALL_RELEASED]
     assert len(released) == 1 and released[0].value > 3.0
+    # The ball rolls against the base while the vehicle brakes; once it has settled, it lies in
+    # the basket.
+    sim.run_for(2.0, lambda s: g.send_body_velocity(BodyVelocityCommand(s.t, np.zeros(3), 0.0)))
     assert w.grab_switch("grabber")
     assert not [e for e in w.events if e.kind == EventKind.COLLISION]
     g.set_arm_extension(0.0)

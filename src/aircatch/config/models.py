@@ -127,7 +127,8 @@ class AutopilotConfig(StrictModel):
     vel_z_p: Pos = 5.0
     vel_z_i: NonNeg = 2.0
     accel_xy_max_mps2: Pos = 4.0
-    jerk_xy_max_mps3: Pos = 15.0
+    # ArduCopter PSC_JERK_XY default.
+    jerk_xy_max_mps3: Pos = 5.0
     accel_z_max_mps2: Pos = 4.0
     # Attitude P (1/s): body-rate demand per radian of attitude error.
     angle_p: Pos = 8.0
