@@ -285,3 +285,38 @@ class BallEstimate:
             raise InvalidStateError("BallEstimate: p_W and cov_W must be given together")
         if self.p_W is not None:
             _finite("BallEstimate.p_W", self.p_W, self.cov_W)
+
+
+@dataclass(frozen=True)
+class CameraObservation:
+    """What one camera of a UAV delivers per frame to the onboard perception: the ball
+    detections (from the image pipeline, or from the fast camera model) with the camera's
+    intrinsics and pose at the time of the frame.
+
+    Attributes
+    ----------
+    t : float
+        Time of the frame (s).
+    camera : str
+        Camera name.
+    detections : tuple of BallDetection
+        Ball candidates, best first (may be empty).
+    intrinsics : CameraIntrinsics
+    R_WC : (3, 3) ndarray
+        Camera axes (OpenCV) in the world frame at ``t``.
+    p_W : (3,) ndarray
+        Camera centre in the world frame (m).
+    image : (H, W, 3) uint8 ndarray or None
+        The rendered frame in render mode (for videos); None in model mode.
+    drone_boxes : tuple of (x0, y0, x1, y1, score)
+        Drone detections (px) where the drone detector ran; empty otherwise.
+    """
+
+    t: float
+    camera: str
+    detections: tuple
+    intrinsics: CameraIntrinsics
+    R_WC: np.ndarray
+    p_W: np.ndarray
+    image: np.ndarray | None = None
+    drone_boxes: tuple = ()
