@@ -320,3 +320,33 @@ class CameraObservation:
     p_W: np.ndarray
     image: np.ndarray | None = None
     drone_boxes: tuple = ()
+
+
+@dataclass(frozen=True)
+class BallReport:
+    """A UAV's estimate of the ball in the world, as broadcast to the others.
+
+    ``t`` is the time of validity (s), ``p_W`` (m) and ``v_W`` (m/s) are in the world frame,
+    ``cov_p`` (3, 3) is the position covariance (m^2), ``sender`` the reporting UAV and ``seq``
+    a per-sender sequence number (a replayed or reordered report is recognisable by it).
+    """
+
+    t: float
+    sender: str
+    p_W: np.ndarray
+    v_W: np.ndarray
+    cov_p: np.ndarray
+    seq: int
+
+    def __post_init__(self) -> None:
+        _finite("BallReport", self.t, self.p_W, self.v_W, self.cov_p)
+
+
+@dataclass(frozen=True)
+class GrabReport:
+    """The grabber's word that the ball is in its basket (``grabbed``) or that it gave up."""
+
+    t: float
+    sender: str
+    grabbed: bool
+    seq: int

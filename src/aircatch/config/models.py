@@ -231,6 +231,51 @@ class GuidanceConfig(StrictModel):
     max_backward_mps: Pos = 1.5
 
 
+class GrabberMissionConfig(StrictModel):
+    """The grabber's mission (the paper's section 2.6 and Fig. 9): fly to the reported ball,
+    search, track the ball with eqs. 1-3, extend the arm, drive the ring through the ball."""
+
+    takeoff_altitude_m: Pos = 6.0
+    # Stand-off behind the ball while tracking with the body camera (m): eq. 3's r_des.
+    track_range_m: Pos = 3.5
+    # Relative speed at which the ring goes through the ball (m/s): fast enough that the
+    # impact pulls the ball off its attachment, slow enough that the basket keeps it.
+    closing_speed_mps: Pos = 1.4
+    # Range (m, end-effector camera) below which the approach is committed.
+    commit_range_m: Pos = 1.2
+    # Lateral alignment (m) required before committing.
+    align_tolerance_m: Pos = 0.06
+    # Speed of the gentle braking once the ball is in the basket (m/s^2).
+    egress_decel_mps2: Pos = 0.5
+    # The grab switch must stay closed this long to count (s): debounce.
+    grab_confirm_s: Pos = 0.3
+    max_attempts: Annotated[int, Field(ge=1, le=20)] = 4
+    time_limit_s: Pos = 150.0
+    # Closest our UAV may come to the target drone's body and propellers, surface to surface (m).
+    min_clearance_m: Pos = 0.6
+    # Distance to back off to after a miss (m).
+    backoff_range_m: Pos = 4.0
+    # Local search when nothing is in view: yaw rate (deg/s) and time before widening (s).
+    search_yaw_rate_deg_s: Pos = 30.0
+    # A report older than this is not flown to (s).
+    stale_report_s: Pos = 3.0
+    # The ball may be out of the tracking camera's view this long before the track is given up.
+    lost_timeout_s: Pos = 2.5
+
+
+class TrackerMissionConfig(StrictModel):
+    """The tracker's mission: explore until the ball is seen, report it, keep it in view."""
+
+    takeoff_altitude_m: Pos = 7.0
+    # Stand-off at which the tracker keeps the ball in view (m).
+    standoff_m: Pos = 8.0
+    # Ball reports to the grabber (Hz).
+    report_rate_hz: Pos = 5.0
+    # Search pattern: a lawnmower over the arena with this lane spacing (m), at this speed.
+    search_lane_m: Pos = 14.0
+    search_speed_mps: Pos = 4.0
+
+
 class UavConfig(StrictModel):
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z][A-Za-z0-9_]*$")]
     role: Role = Role.IDLE
@@ -244,6 +289,8 @@ class UavConfig(StrictModel):
     guidance: GuidanceConfig = GuidanceConfig()
     manipulator: ManipulatorConfig | None = None
     cameras: tuple[CameraConfig, ...] = ()
+    grabber: GrabberMissionConfig = GrabberMissionConfig()
+    tracker: TrackerMissionConfig = TrackerMissionConfig()
 
     @model_validator(mode="after")
     def _consistent(self) -> "UavConfig":
@@ -391,6 +438,16 @@ class RenderConfig(StrictModel):
     chase_fovy_deg: Annotated[float, Field(gt=1, lt=170)] = 55.0
 
 
+class CommsConfig(StrictModel):
+    """The radio link between our UAVs' agents."""
+
+    latency_s: NonNeg = 0.05
+    latency_jitter_s: NonNeg = 0.02
+    drop_rate: Annotated[float, Field(ge=0, le=1)] = 0.05
+    # Most messages a sender may put on the link per second; more are dropped.
+    max_rate_hz: Pos = 20.0
+
+
 class Scenario(StrictModel):
     name: str
     description: str = ""
@@ -402,6 +459,7 @@ class Scenario(StrictModel):
     target: TargetConfig = TargetConfig()
     objects: tuple[StaticObjectConfig, ...] = ()
     render: RenderConfig = RenderConfig()
+    comms: CommsConfig = CommsConfig()
 
     @model_validator(mode="after")
     def _consistent(self) -> "Scenario":

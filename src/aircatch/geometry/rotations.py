@@ -18,6 +18,20 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     return np.array(quat_to_rows(q)).reshape(3, 3)
 
 
+def camera_rotation(pitch_up_deg: float) -> np.ndarray:
+    """OpenCV camera axes in the mount frame for an optical axis along mount x pitched up."""
+    return euler_to_matrix(0.0, -np.radians(pitch_up_deg), 0.0) @ R_BC_FORWARD
+
+
+def camera_in_body(pitch_up_deg: float, on_end_effector: bool, basket_tilt_deg: float = 0.0) -> np.ndarray:
+    """R_BC of a camera: on the body, or inside the basket whose axis is pitched up by the
+    basket's tilt."""
+    R = camera_rotation(pitch_up_deg)
+    if on_end_effector:
+        R = euler_to_matrix(0.0, -np.radians(basket_tilt_deg), 0.0) @ R
+    return R
+
+
 def quat_to_rows(q) -> tuple[float, ...]:
     """R of a unit quaternion as a row-major 9-tuple of floats: the fast path for loops that
     run per control tick on single vehicles."""

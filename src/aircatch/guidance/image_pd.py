@@ -61,12 +61,15 @@ def _clip(x: float, lo: float, hi: float) -> float:
 
 
 def image_pd(target: ImageTarget, K: CameraIntrinsics, g: GuidanceConfig,
-             range_setpoint_m: float | None = None) -> CameraCommand:
-    """Eqs. 1-3 with saturation.  ``range_setpoint_m`` overrides the configured r_des (the
-    terminal approach drives it to zero)."""
+             range_setpoint_m: float | None = None, aim_px: tuple[float, float] | None = None
+             ) -> CameraCommand:
+    """Eqs. 1-3 with saturation.  ``range_setpoint_m`` overrides the configured r_des;
+    ``aim_px`` moves the image set-point from the principal point (W/2, H/2 in the paper), for
+    a camera that does not sit where the ball should go (the body camera above the ring)."""
     r_des = g.range_setpoint_m if range_setpoint_m is None else range_setpoint_m
-    yaw = g.kp_psi * (K.cx - target.u) + g.kd_psi * (-target.du)
-    climb = g.kp_z * (K.cy - target.v) + g.kd_z * (-target.dv)
+    u0, v0 = (K.cx, K.cy) if aim_px is None else aim_px
+    yaw = g.kp_psi * (u0 - target.u) + g.kd_psi * (-target.du)
+    climb = g.kp_z * (v0 - target.v) + g.kd_z * (-target.dv)
     forward = g.kp_r * (target.range_m - r_des) + g.kd_r * target.range_rate_mps
     wmax = math.radians(g.max_yaw_rate_deg_s)
     return CameraCommand(_clip(yaw, -wmax, wmax), _clip(climb, -g.max_climb_mps, g.max_climb_mps),

@@ -19,7 +19,7 @@ from aircatch.config.models import (AirframeConfig, CameraMount, ManipulatorConf
                                     Scenario, UavConfig)
 from aircatch.control.mass_properties import ARM_OWN_INERTIA, frame_com
 from aircatch.control.multirotor import max_rotor_thrust, rotor_layout
-from aircatch.geometry.rotations import R_BC_FORWARD, euler_to_matrix
+from aircatch.geometry.rotations import camera_rotation, euler_to_matrix
 
 BALL = "ball"
 BALL_ATTACH = "ball_attach"
@@ -71,11 +71,6 @@ def mujoco_camera_quat(R_MC: np.ndarray) -> np.ndarray:
     """Quaternion of a MuJoCo camera whose OpenCV axes in its parent frame are R_MC.  MuJoCo
     cameras look along their -z with y up, i.e. OpenCV's axes turned by pi about x."""
     return _quat_of(R_MC @ np.diag([1.0, -1.0, -1.0]))
-
-
-def camera_rotation(pitch_up_deg: float) -> np.ndarray:
-    """OpenCV camera axes in the mount frame for an optical axis along mount x pitched up."""
-    return euler_to_matrix(0.0, -math.radians(pitch_up_deg), 0.0) @ R_BC_FORWARD
 
 
 def _manipulator_low_point(m: ManipulatorConfig) -> float:

@@ -1,0 +1,199 @@
+"""`aircatch run`: one mission in the simulated world, start to finish, with its outcome.
+
+The agents of the scenario's UAVs (grabber, tracker) fly in lockstep with physics; cameras are
+rendered (``render``, the reference) or modelled from ground truth (``model``, fast).  The run
+ends when the grabber has landed, at the first collision with the target drone, or at the
+scenario's duration.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from aircatch.config.models import Role, Scenario
+from aircatch.errors import AircatchError
+from aircatch.experiments.simulation import Simulation
+from aircatch.messages import Event, EventKind
+from aircatch.mission.agent import Agent, TargetKnowledge
+from aircatch.mission.comms import MessageBus
+from aircatch.mission.grabber import GrabberAgent, GrabberOutcome
+from aircatch.mission.tracker import TrackerAgent
+
+# Radii of our UAV and of the target drone with their propellers (m): clearance is the distance
+# of their centres less these.
+_OWN_RADIUS, _TARGET_RADIUS = 0.36, 0.28
+
+
+class CameraMode(enum.Enum):
+    RENDER = "render"
+    MODEL = "model"
+
+
+class Cause(enum.Enum):
+    """Why a mission ended."""
+
+    CAPTURED = "captured"
+    LOST = "ball_lost_from_view"
+    MISSED = "missed_in_terminal_phase"
+    DROPPED = "dropped_after_grab"
+    COLLISION = "collision"
+    TIMEOUT = "time_out"
+
+
+@dataclass
+class MissionResult:
+    """What one run reports (the summary JSON is this, less the samples)."""
+
+    scenario: str
+    seed: int
+    camera: str
+    captured: bool
+    cause: str
+    capture_time_s: float | None
+    attempts: int
+    min_clearance_m: float
+    duration_s: float
+    wall_s: float
+    events: list[Event]
+    mission_log: dict[str, list[tuple[float, str]]]
+    comms: dict[str, int]
+    samples: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d.pop("samples")
+        d["events"] = [e.to_dict() for e in self.events]
+        d["mission_log"] = {k: [(round(t, 3), s) for t, s in v] for k, v in self.mission_log.items()}
+        return d
+
+
+class MissionRun:
+    """A mission being flown.  :meth:`step` advances one control period; hooks (video, log)
+    read the public attributes between steps."""
+
+    def __init__(self, scenario: Scenario, seed: int | None = None,
+                 camera: CameraMode = CameraMode.MODEL) -> None:
+        if not any(u.role == Role.GRABBER for u in scenario.uavs):
+            raise AircatchError(f"scenario {scenario.name!r} has no grabber: nothing would capture the ball")
+        self.scenario = scenario
+        self.camera_mode = camera
+        self.sim = Simulation(scenario, seed=seed)
+        w = self.sim.world
+        streams = np.random.SeedSequence([self.sim.seed, 1]).spawn(1 + 2 * len(scenario.uavs))
+        self.bus = MessageBus(scenario.comms, np.random.default_rng(streams[0]))
+        know = TargetKnowledge(scenario.target.rod.ball_diameter_m, scenario.target.rod.rod_length_m)
+        from aircatch.world.cameras import CameraRig
+
+        self.rig = CameraRig(w)
+        has_tracker = any(u.role == Role.TRACKER for u in scenario.uavs)
+        self.agents: dict[str, Agent] = {}
+        for i, u in enumerate(scenario.uavs):
+            if u.role == Role.IDLE:
+                continue
+            cams = {c.name: self._camera(c.name, np.random.default_rng(streams[1 + i]))
+                    for c in u.cameras}
+            common = (u, self.sim.vehicles[u.name], cams, self.bus, know, scenario.sim.guidance_rate_hz)
+            if u.role == Role.GRABBER:
+                self.agents[u.name] = GrabberAgent(
+                    *common, initial_guess_W=np.array(scenario.target.pattern.center_m)
+                    - np.array([0.0, 0.0, know.rod_length_m]), wait_for_report=has_tracker)
+            else:
+                self.agents[u.name] = TrackerAgent(*common, arena_size=(scenario.arena.size_x, scenario.arena.size_y))
+        self.grabber: GrabberAgent = next(a for a in self.agents.values() if isinstance(a, GrabberAgent))
+        self.min_clearance = math.inf
+        self.samples: dict[str, list] = {"t": [], "range_ee": [], "range_body": []}
+        self.finished = False
+
+    def _camera(self, name: str, rng: np.random.Generator):
+        rate = self.scenario.sim.camera_rate_hz
+        if self.camera_mode == CameraMode.RENDER:
+            from aircatch.perception.cascade import BallCascade
+            from aircatch.sensors.rendered_camera import RenderedBallCamera
+
+            return RenderedBallCamera(self.rig, name, rate, BallCascade())
+        from aircatch.sensors.camera_model import ModelBallCamera, load_params
+
+        return ModelBallCamera(self.sim.world, self.rig, name, rate, load_params(), rng)
+
+    @property
+    def t(self) -> float:
+        return self.sim.t
+
+    def collided(self) -> bool:
+        return any(e.kind == EventKind.COLLISION for e in self.sim.world.events)
+
+    def step(self) -> None:
+        self.sim.step()
+        t = self.sim.t
+        for a in self.agents.values():
+            a.tick(t)
+        w = self.sim.world
+        tp = np.array(w.body_state(w.target_name).p)
+        gp = np.array(w.body_state(self.grabber.name).p)
+        self.min_clearance = min(self.min_clearance,
+                                 float(np.linalg.norm(gp - tp)) - _OWN_RADIUS - _TARGET_RADIUS)
+        ee = self.grabber.perception.view(self.grabber.ee_cam)
+        body = self.grabber.perception.view(self.grabber.body_cam)
+        self.samples["t"].append(t)
+        self.samples["range_ee"].append(ee.estimate.range_m if ee and ee.seen else math.nan)
+        self.samples["range_body"].append(body.estimate.range_m if body and body.seen else math.nan)
+        if self.grabber.done or self.collided() or t >= self.scenario.sim.duration_s:
+            self.finished = True
+
+    def result(self, wall_s: float) -> MissionResult:
+        w, g = self.sim.world, self.grabber
+        in_basket = (not w.ball_attached) and w.grab_switch(g.name)
+        if self.collided():
+            cause = Cause.COLLISION
+        elif g.outcome == GrabberOutcome.CAPTURED:
+            cause = Cause.CAPTURED if in_basket else Cause.DROPPED
+        elif g.outcome is None:
+            cause = Cause.TIMEOUT
+        else:
+            cause = Cause(g.outcome.value)
+        captured = cause == Cause.CAPTURED
+        return MissionResult(
+            scenario=self.scenario.name, seed=self.sim.seed, camera=self.camera_mode.value,
+            captured=captured, cause=cause.value, capture_time_s=g.capture_t if captured else None,
+            attempts=g.attempts, min_clearance_m=self.min_clearance, duration_s=self.sim.t,
+            wall_s=wall_s, events=list(w.events),
+            mission_log={n: a.log for n, a in self.agents.items()},
+            comms=asdict(self.bus.stats),
+            samples={k: np.array(v) for k, v in self.samples.items()})
+
+    def close(self) -> None:
+        self.rig.close()
+
+
+def run_mission(scenario: Scenario, seed: int | None = None, camera: CameraMode = CameraMode.MODEL,
+                hooks: list | None = None, progress: bool = False) -> MissionResult:
+    """Fly one mission to its end; each hook is called as ``hook(run)`` after every step."""
+    run = MissionRun(scenario, seed, camera)
+    bar = None
+    if progress:
+        import sys
+
+        from tqdm import tqdm
+
+        bar = tqdm(total=int(scenario.sim.duration_s), unit="sim s", desc=f"{scenario.name} seed {run.sim.seed}",
+                   leave=False, mininterval=0.5, disable=not sys.stderr.isatty())
+    t0 = time.perf_counter()
+    last = 0
+    try:
+        while not run.finished:
+            run.step()
+            for h in hooks or ():
+                h(run)
+            if bar is not None and int(run.t) > last:
+                bar.update(int(run.t) - last)
+                last = int(run.t)
+    finally:
+        if bar is not None:
+            bar.close()
+        run.close()
+    return run.result(time.perf_counter() - t0)

@@ -1,0 +1,285 @@
+"""The grabber's mission: a small explicit state machine (the paper's sections 2.2-2.6).
+
+take-off -> transit to the reported ball -> search if nothing is in view -> track the ball with
+the body camera (eqs. 1-3, stand-off behind it) -> extend the arm -> approach with the
+end-effector camera, driving the ring through the ball at a set closing speed -> the grab switch
+confirms -> brake gently, retract, land.  A miss backs off and tries again, up to the configured
+number of attempts or the time limit.  The estimated clearance to the target drone is watched all
+along: too close aborts the attempt.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+
+import numpy as np
+
+from aircatch.geometry.rotations import camera_in_body, quat_to_matrix
+from aircatch.guidance.image_pd import CameraCommand, camera_to_heading_frame, image_pd
+from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, PositionCommand
+from aircatch.mission.agent import Agent, image_target
+from aircatch.vehicle.interface import FlightMode
+
+# Body radius of our UAV and of the target drone, propellers included (m): for the clearance.
+_OWN_RADIUS = 0.36
+_TARGET_RADIUS = 0.28
+
+
+class GrabberState(enum.Enum):
+    WAIT = "wait_for_report"
+    TAKEOFF = "takeoff"
+    TRANSIT = "transit"
+    SEARCH = "search"
+    TRACK = "track_ball"
+    APPROACH = "approach"
+    EGRESS = "egress"
+    BACKOFF = "backoff"
+    LAND = "land"
+    DONE = "done"
+    FAILED = "failed"
+
+
+class GrabberOutcome(enum.Enum):
+    CAPTURED = "captured"
+    LOST = "ball_lost_from_view"
+    MISSED = "missed_in_terminal_phase"
+    TIMEOUT = "time_out"
+
+
+class GrabberAgent(Agent):
+    """The grabber.  ``initial_guess_W`` is where to look before any report (the operator's
+    prior: the target's area); ``wait_for_report`` keeps it on the ground until a report."""
+
+    State = GrabberState
+
+    def __init__(self, *args, initial_guess_W: np.ndarray | None = None, wait_for_report: bool = False,
+                 **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        m = self.cfg.manipulator
+        self.mc = self.cfg.grabber
+        self.body_cam = next(c.name for c in self.cfg.cameras if c.mount.value == "body")
+        self.ee_cam = next(c.name for c in self.cfg.cameras if c.mount.value == "end_effector")
+        cams = {c.name: c for c in self.cfg.cameras}
+        self.R_BC = {n: camera_in_body(c.pitch_up_deg, c.mount.value == "end_effector", m.basket_tilt_deg)
+                     for n, c in cams.items()}
+        # Height of the body camera above the ring's centre with the arm out (m): the body
+        # camera aims this much above the ball so the ring sits at the ball's height.
+        self.cam_above_ring = cams[self.body_cam].position_m[2] - m.mount_m[2]
+        self.arm_out = m.stroke_m
+        self.initial_guess = None if initial_guess_W is None else np.asarray(initial_guess_W, float)
+        self.wait_for_report = wait_for_report
+        self.attempts = 0
+        self.outcome: GrabberOutcome | None = None
+        self.capture_t: float | None = None
+        self.min_clearance_est = math.inf
+        self._switch_since: float | None = None
+        self._seen_ee_t = -math.inf
+        self._seen_body_t = -math.inf
+        self._egress_v0 = 0.0
+        self._search_origin = None
+        self._started = False
+
+    # ------------------------------------------------------------------------------- inputs
+    def on_message(self, t: float, msg: object) -> None:
+        if isinstance(msg, BallReport):
+            self.perception.ingest_report(msg, t, self.mc.stale_report_s)
+
+    @property
+    def done(self) -> bool:
+        return self.state in (GrabberState.DONE, GrabberState.FAILED)
+
+    def _fresh_estimate(self, t: float):
+        w = self.perception.world
+        if w.initialised and w.age(t) < self.mc.stale_report_s:
+            return w.estimate(t)
+        return None
+
+    # ---------------------------------------------------------------------------------- step
+    def step(self, t: float) -> None:
+        if self.state is None:
+            self.set_state(t, GrabberState.WAIT if self.wait_for_report else GrabberState.TAKEOFF)
+        st = self.vehicle.state()
+        body, ee = self.perception.view(self.body_cam), self.perception.view(self.ee_cam)
+        if body is not None and body.seen:
+            self._seen_body_t = t
+        if ee is not None and ee.seen:
+            self._seen_ee_t = t
+        self._watch_clearance(t, st)
+        if self.state not in (GrabberState.EGRESS, GrabberState.LAND, GrabberState.DONE,
+                              GrabberState.FAILED) and t > self.mc.time_limit_s:
+            seen = max(self._seen_body_t, self._seen_ee_t)
+            lost = t - seen > self.mc.lost_timeout_s
+            self._give_up(t, GrabberOutcome.LOST if lost else GrabberOutcome.TIMEOUT,
+                          "time limit, ball not in view" if lost else "time limit")
+        handler = getattr(self, f"_{self.state.name.lower()}")
+        handler(t, st, body, ee)
+
+    def _give_up(self, t, outcome: GrabberOutcome, why: str) -> None:
+        self.outcome = outcome
+        self.vehicle.set_arm_extension(0.0)
+        self.bus.send(t, self.name, GrabReport(t, self.name, False, seq=self.attempts))
+        self.vehicle.land()
+        self.set_state(t, GrabberState.LAND, why)
+
+    def _watch_clearance(self, t, st) -> None:
+        est = self._fresh_estimate(t)
+        if est is None:
+            return
+        drone = est[0] + np.array([0.0, 0.0, self.know.rod_length_m + self.know.ball_diameter_m / 2])
+        c = float(np.linalg.norm(st.p_W - drone)) - _OWN_RADIUS - _TARGET_RADIUS
+        self.min_clearance_est = min(self.min_clearance_est, c)
+        if c < self.mc.min_clearance_m and self.state in (GrabberState.TRACK, GrabberState.APPROACH):
+            self._start_backoff(t, f"clearance {c:.2f} m to the target drone")
+
+    # ------------------------------------------------------------------------------ states
+    def _wait(self, t, st, body, ee) -> None:
+        if self._fresh_estimate(t) is not None:
+            self.set_state(t, GrabberState.TAKEOFF, "report received")
+
+    def _takeoff(self, t, st, body, ee) -> None:
+        if not self._started:
+            self.vehicle.arm_and_takeoff(self.mc.takeoff_altitude_m)
+            self._started = True
+        if self.vehicle.mode() == FlightMode.HOLD:
+            self.set_state(t, GrabberState.TRANSIT)
+
+    def _transit(self, t, st, body, ee) -> None:
+        if body is not None and body.seen:
+            self.set_state(t, GrabberState.TRACK, "ball in view")
+            return
+        est = self._fresh_estimate(t)
+        goal = est[0] if est is not None else self.initial_guess
+        if goal is None:
+            self.set_state(t, GrabberState.SEARCH, "no estimate")
+            return
+        d = goal - st.p_W
+        horiz = math.hypot(d[0], d[1])
+        yaw = math.atan2(d[1], d[0])
+        # Stop short of the ball by the tracking stand-off, at its height: it is then in view.
+        stand = self.mc.track_range_m + 2.0
+        if horiz > stand:
+            p = goal - np.array([d[0], d[1], 0.0]) / horiz * stand
+        else:
+            p = st.p_W.copy()
+        p[2] = goal[2] + self.cam_above_ring * 0.5
+        self.vehicle.send_position(PositionCommand(t, p, yaw=yaw))
+        if horiz <= stand + 0.5 and est is None:
+            self.set_state(t, GrabberState.SEARCH, "at the expected spot, nothing in view")
+
+    def _search(self, t, st, body, ee) -> None:
+        if body is not None and body.seen:
+            self.set_state(t, GrabberState.TRACK, "ball in view")
+            return
+        if self._fresh_estimate(t) is not None and t - self.state_since > 2.0:
+            self.set_state(t, GrabberState.TRANSIT, "new estimate")
+            return
+        self.send(BodyVelocityCommand(t, np.zeros(3), math.radians(self.mc.search_yaw_rate_deg_s)))
+
+    def _track(self, t, st, body, ee) -> None:
+        if body is None or body.track is None or body.estimate is None:
+            if t - self._seen_body_t > self.mc.lost_timeout_s:
+                self._lost(t)
+            return
+        if t - self._seen_body_t > self.mc.lost_timeout_s:
+            self._lost(t)
+            return
+        K = body.obs.intrinsics
+        tgt = image_target(body)
+        # Aim so the ring, not the camera, is at the ball's height.
+        aim_v = K.cy + K.fy * self.cam_above_ring / max(tgt.range_m, 1.0)
+        cmd = image_pd(tgt, K, self.cfg.guidance, self.mc.track_range_m, aim_px=(K.cx, aim_v))
+        self.send(self._to_vehicle(t, cmd, self.body_cam))
+        settled = abs(tgt.range_m - self.mc.track_range_m) < 1.0 and abs(tgt.u - K.cx) < 40
+        if settled:
+            self.vehicle.set_arm_extension(self.arm_out)
+        if ee is not None and ee.seen and settled and t - self.state_since > 2.0:
+            self.attempts += 1
+            self.set_state(t, GrabberState.APPROACH, f"attempt {self.attempts}")
+
+    def _approach(self, t, st, body, ee) -> None:
+        if self.vehicle.grab_switch():
+            if self._switch_since is None:
+                self._switch_since = t
+            if t - self._switch_since >= self.mc.grab_confirm_s:
+                self.outcome = GrabberOutcome.CAPTURED
+                self.capture_t = t
+                self.bus.send(t, self.name, GrabReport(t, self.name, True, seq=self.attempts))
+                self._egress_v0 = self._forward_speed(st)
+                self.set_state(t, GrabberState.EGRESS, "grab switch closed")
+                return
+        else:
+            self._switch_since = None
+        recent = ee is not None and ee.estimate is not None and t - self._seen_ee_t < 0.6
+        if not recent:
+            # Out of the end-effector camera's view: either in the basket (the switch will
+            # tell) or missed; keep going straight for a moment, then back off.
+            if t - self._seen_ee_t > 1.0 and self._switch_since is None:
+                self._start_backoff(t, "ball left the end-effector camera without a grab")
+                return
+            self.send(BodyVelocityCommand(t, np.array([self.mc.closing_speed_mps * 0.6, 0.0, 0.0]), 0.0))
+            return
+        K = ee.obs.intrinsics
+        tgt = image_target(ee)
+        lat = image_pd(tgt, K, self.cfg.guidance, tgt.range_m)
+        # Closing-speed regulator in place of eq. 3's range term: keep the relative speed at
+        # the set value all the way in, so the impact pulls the ball off (see the config).
+        closing = -tgt.range_rate_mps
+        forward = self._forward_speed(st) + 0.8 * (self.mc.closing_speed_mps - closing)
+        forward = min(max(forward, 0.0), self.cfg.guidance.max_forward_mps)
+        # Metric side and height corrections at close range, where pixel gains are too weak.
+        side = (K.cx - tgt.u) / K.fx * tgt.range_m
+        up = (K.cy - tgt.v) / K.fy * tgt.range_m
+        cmd = CameraCommand(lat.yaw_rate, lat.climb + 1.5 * up, forward)
+        v = self._to_vehicle(t, cmd, self.ee_cam)
+        self.send(BodyVelocityCommand(t, v.v_B + np.array([0.0, 1.5 * side, 0.0]), v.yaw_rate))
+
+    def _egress(self, t, st, body, ee) -> None:
+        v = max(0.0, self._egress_v0 - self.mc.egress_decel_mps2 * (t - self.state_since))
+        # Brake gently and sink a little: away from the target drone above the ball.
+        self.send(BodyVelocityCommand(t, np.array([v, 0.0, -0.3 if v > 0 else 0.0]), 0.0))
+        if v == 0.0 and t - self.state_since > self._egress_v0 / self.mc.egress_decel_mps2 + 1.0:
+            self.vehicle.set_arm_extension(0.0)
+            if t - self.state_since > self._egress_v0 / self.mc.egress_decel_mps2 + 3.0:
+                self.vehicle.land()
+                self.set_state(t, GrabberState.LAND)
+
+    def _backoff(self, t, st, body, ee) -> None:
+        est = self._fresh_estimate(t)
+        far = est is None or float(np.linalg.norm(est[0] - st.p_W)) > self.mc.backoff_range_m
+        if far and t - self.state_since > 1.0:
+            if self.attempts >= self.mc.max_attempts:
+                self._give_up(t, GrabberOutcome.MISSED, f"{self.attempts} attempts")
+            else:
+                self.set_state(t, GrabberState.TRACK, "retry")
+            return
+        self.send(BodyVelocityCommand(t, np.array([-1.0, 0.0, -0.2]), 0.0))
+
+    def _land(self, t, st, body, ee) -> None:
+        if self.vehicle.mode() == FlightMode.LANDED:
+            self.set_state(t, GrabberState.DONE if self.outcome == GrabberOutcome.CAPTURED else GrabberState.FAILED)
+
+    def _done(self, t, st, body, ee) -> None:
+        pass
+
+    _failed = _done
+
+    # ----------------------------------------------------------------------------- helpers
+    def _lost(self, t) -> None:
+        if self._fresh_estimate(t) is not None:
+            self.set_state(t, GrabberState.TRANSIT, "ball lost from view, flying to the estimate")
+        else:
+            self.set_state(t, GrabberState.SEARCH, "ball lost from view")
+
+    def _start_backoff(self, t, why: str) -> None:
+        self.vehicle.set_arm_extension(self.arm_out)
+        self.set_state(t, GrabberState.BACKOFF, why)
+
+    def _forward_speed(self, st) -> float:
+        R = quat_to_matrix(st.q_WB)
+        yaw = math.atan2(R[1, 0], R[0, 0])
+        return float(st.v_W[0] * math.cos(yaw) + st.v_W[1] * math.sin(yaw))
+
+    def _to_vehicle(self, t, cmd: CameraCommand, camera: str) -> BodyVelocityCommand:
+        st = self.vehicle.state()
+        return camera_to_heading_frame(cmd, self.R_BC[camera], quat_to_matrix(st.q_WB), t)

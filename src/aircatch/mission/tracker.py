@@ -1,0 +1,136 @@
+"""The tracker's mission: explore until the ball is seen, broadcast its world position at a
+fixed rate, keep it in view from a stand-off, and land once the grabber reports the grab."""
+
+from __future__ import annotations
+
+import enum
+import math
+
+import numpy as np
+
+from aircatch.geometry.rotations import camera_in_body, quat_to_matrix
+from aircatch.guidance.image_pd import camera_to_heading_frame, image_pd
+from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, PositionCommand
+from aircatch.mission.agent import Agent, image_target
+from aircatch.vehicle.interface import FlightMode
+
+
+class TrackerState(enum.Enum):
+    TAKEOFF = "takeoff"
+    SEARCH = "search"
+    TRACK = "track_ball"
+    LAND = "land"
+    DONE = "done"
+
+
+def lawnmower(size_x: float, size_y: float, lane: float, margin: float = 5.0) -> list[np.ndarray]:
+    """Waypoints (x, y) of lanes along x across the arena, ``lane`` apart."""
+    ys = np.arange(-size_y / 2 + margin, size_y / 2 - margin + 1e-9, lane)
+    pts = []
+    for i, y in enumerate(ys):
+        xs = (-size_x / 2 + margin, size_x / 2 - margin)
+        for x in (xs if i % 2 == 0 else xs[::-1]):
+            pts.append(np.array([x, y]))
+    return pts
+
+
+class TrackerAgent(Agent):
+    State = TrackerState
+
+    def __init__(self, *args, arena_size: tuple[float, float], **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.tc = self.cfg.tracker
+        self.cam = self.cfg.cameras[0].name
+        c = self.cfg.cameras[0]
+        self.R_BC = camera_in_body(c.pitch_up_deg, False)
+        self.route = lawnmower(*arena_size, self.tc.search_lane_m)
+        self._leg = 0
+        self._spun = 0.0
+        self._seq = 0
+        self._next_report = 0.0
+        self._seen_t = -math.inf
+        self._started = False
+        self.grab_reported = False
+        self.first_seen_t: float | None = None
+
+    @property
+    def done(self) -> bool:
+        return self.state == TrackerState.DONE
+
+    def on_message(self, t: float, msg: object) -> None:
+        if isinstance(msg, GrabReport) and msg.grabbed:
+            self.grab_reported = True
+
+    def step(self, t: float) -> None:
+        if self.state is None:
+            self.set_state(t, TrackerState.TAKEOFF)
+        st = self.vehicle.state()
+        view = self.perception.view(self.cam)
+        if view is not None and view.seen:
+            self._seen_t = t
+            if self.first_seen_t is None:
+                self.first_seen_t = t
+        if self.grab_reported and self.state in (TrackerState.SEARCH, TrackerState.TRACK):
+            self.vehicle.land()
+            self.set_state(t, TrackerState.LAND, "grab reported")
+        getattr(self, f"_{self.state.name.lower()}")(t, st, view)
+        self._report(t)
+
+    def _report(self, t: float) -> None:
+        w = self.perception.world
+        if t < self._next_report or not w.initialised or w.age(t) > 1.0:
+            return
+        self._next_report = t + 1.0 / self.tc.report_rate_hz
+        p, v, cov = w.estimate(t)
+        self._seq += 1
+        self.bus.send(t, self.name, BallReport(t, self.name, p, v, cov, self._seq))
+
+    def _takeoff(self, t, st, view) -> None:
+        if not self._started:
+            self.vehicle.arm_and_takeoff(self.tc.takeoff_altitude_m)
+            self._started = True
+        if self.vehicle.mode() == FlightMode.HOLD:
+            self.set_state(t, TrackerState.SEARCH)
+
+    def _search(self, t, st, view) -> None:
+        if view is not None and view.seen:
+            self.set_state(t, TrackerState.TRACK, "ball in view")
+            return
+        w = self.perception.world
+        if w.initialised and w.age(t) < 10.0:
+            # Lost it lately: turn towards where it was.
+            p, _, _ = w.estimate(t)
+            d = p - st.p_W
+            self.vehicle.send_position(PositionCommand(t, st.p_W, yaw=math.atan2(d[1], d[0])))
+            return
+        # First a turn on the spot, then the lanes of the lawnmower.
+        if self._spun < 2 * math.pi:
+            rate = math.radians(45.0)
+            self._spun += rate * self.dt
+            self.send(BodyVelocityCommand(t, np.zeros(3), rate))
+            return
+        goal = self.route[self._leg % len(self.route)]
+        d = goal - st.p_W[:2]
+        dist = float(np.hypot(*d))
+        if dist < 2.0:
+            self._leg += 1
+            return
+        yaw = math.atan2(d[1], d[0])
+        step = min(dist, self.tc.search_speed_mps * 2.0)
+        p = np.array([st.p_W[0] + d[0] / dist * step, st.p_W[1] + d[1] / dist * step,
+                      self.tc.takeoff_altitude_m])
+        self.vehicle.send_position(PositionCommand(t, p, yaw=yaw))
+
+    def _track(self, t, st, view) -> None:
+        if view is None or view.track is None or view.estimate is None or t - self._seen_t > 2.0:
+            self.set_state(t, TrackerState.SEARCH, "ball lost from view")
+            return
+        cmd = image_pd(image_target(view), view.obs.intrinsics, self.cfg.guidance, self.tc.standoff_m)
+        self.send(camera_to_heading_frame(cmd, self.R_BC, quat_to_matrix(st.q_WB), t))
+
+    def _land(self, t, st, view) -> None:
+        if self.vehicle.mode() == FlightMode.LANDED:
+            self.set_state(t, TrackerState.DONE)
+
+    def _done(self, t, st, view) -> None:
+        pass

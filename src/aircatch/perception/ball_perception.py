@@ -1,0 +1,75 @@
+"""One UAV's ball perception: a Kalman track per camera, the range-and-bearing estimate of each
+track, and the world-frame filter that also takes the other UAVs' reports."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from aircatch.messages import BallEstimate, BallReport, BallTrack, CameraObservation, TrackState
+from aircatch.perception.ball_world_filter import BallWorldFilter
+from aircatch.perception.range import estimate_from_track
+from aircatch.perception.tracker import BallTracker, BallTrackerParams
+
+
+@dataclass(frozen=True)
+# Camera pose and timing errors that the range-and-bearing covariance leaves out (m^2).
+_POSE_NOISE = np.eye(3) * 0.02 ** 2
+
+
+@dataclass(frozen=True)
+class CameraView:
+    """The latest of one camera: its observation, the track after it and that track's
+    estimate (None while there is no track)."""
+
+    obs: CameraObservation
+    track: BallTrack | None
+    estimate: BallEstimate | None
+
+    @property
+    def seen(self) -> bool:
+        """A confirmed track, updated by a detection in this frame."""
+        return self.track is not None and self.track.state == TrackState.CONFIRMED
+
+
+class BallPerception:
+    """Per-UAV perception state.  Feed it observations as they come (:meth:`ingest`) and the
+    other UAVs' reports (:meth:`ingest_report`); read :meth:`view` and :attr:`world`."""
+
+    def __init__(self, ball_diameter_m: float, tracker_params: BallTrackerParams | None = None) -> None:
+        self.diameter = ball_diameter_m
+        self.tracker_params = tracker_params
+        self._trackers: dict[str, BallTracker] = {}
+        self._views: dict[str, CameraView] = {}
+        self.world = BallWorldFilter()
+        self.reports_used = 0
+        self.reports_rejected = 0
+        self._last_seq: dict[str, int] = {}
+
+    def ingest(self, obs: CameraObservation) -> CameraView:
+        tracker = self._trackers.get(obs.camera)
+        if tracker is None:
+            tracker = self._trackers[obs.camera] = BallTracker(self.tracker_params)
+        track = tracker.step(obs.t, list(obs.detections))
+        est = None
+        if track is not None and track.state in (TrackState.CONFIRMED, TrackState.COASTING):
+            est = estimate_from_track(obs.intrinsics, track, self.diameter, obs.R_WC, obs.p_W)
+            if track.state == TrackState.CONFIRMED:
+                self.world.update(obs.t, est.p_W, est.cov_W + _POSE_NOISE)
+        view = CameraView(obs, track, est)
+        self._views[obs.camera] = view
+        return view
+
+    def ingest_report(self, report: BallReport, now: float, stale_s: float) -> bool:
+        """Fuse another UAV's report unless it is stale or out of sequence (replayed)."""
+        if now - report.t > stale_s or report.seq <= self._last_seq.get(report.sender, -1):
+            self.reports_rejected += 1
+            return False
+        self._last_seq[report.sender] = report.seq
+        self.world.update(report.t, report.p_W, report.cov_p, report.v_W, None)
+        self.reports_used += 1
+        return True
+
+    def view(self, camera: str) -> CameraView | None:
+        return self._views.get(camera)

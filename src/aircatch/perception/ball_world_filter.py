@@ -1,0 +1,96 @@
+"""Constant-velocity Kalman filter of the ball in the world frame, fed by a UAV's own range-and-
+bearing estimates and by the other UAVs' reports.  filterpy's KalmanFilter does the algebra; the
+process noise is a white-acceleration model whose strength covers the target drone's
+manoeuvres and the ball's swing."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from aircatch.errors import InvalidStateError
+
+
+class BallWorldFilter:
+    """State [p_W (3), v_W (3)] (m, m/s).
+
+    Parameters
+    ----------
+    accel_sigma : white-acceleration noise (m/s^2): the ball swings on its rod and the drone
+        turns, so a few m/s^2.
+    """
+
+    def __init__(self, accel_sigma: float = 2.0) -> None:
+        self.accel_sigma = accel_sigma
+        self.kf: KalmanFilter | None = None
+        self.t: float | None = None
+        self.last_update_t: float | None = None
+
+    @property
+    def initialised(self) -> bool:
+        return self.kf is not None
+
+    def _predict_to(self, t: float) -> None:
+        dt = t - self.t
+        if dt <= 0:
+            return
+        kf = self.kf
+        F = np.eye(6)
+        F[0:3, 3:6] = np.eye(3) * dt
+        q = self.accel_sigma ** 2
+        G = np.array([0.5 * dt * dt, dt])
+        Q1 = np.outer(G, G) * q
+        Q = np.zeros((6, 6))
+        for i in range(3):
+            Q[np.ix_([i, i + 3], [i, i + 3])] = Q1
+        # x = F x ; P = F P F' + Q
+        kf.predict(F=F, Q=Q)
+        self.t = t
+
+    def update(self, t: float, p_W: np.ndarray, cov_p: np.ndarray, v_W: np.ndarray | None = None,
+               cov_v: np.ndarray | None = None) -> None:
+        """Fuse a position (and optionally velocity) measurement valid at time t.  A measurement
+        older than the filter's time is carried forward with its velocity, its covariance grown
+        by the motion it may have had since."""
+        if not (np.all(np.isfinite(p_W)) and np.all(np.isfinite(cov_p))):
+            raise InvalidStateError("ball measurement holds a non-finite value")
+        if self.kf is None:
+            kf = KalmanFilter(dim_x=6, dim_z=3)
+            kf.x = np.concatenate([p_W, v_W if v_W is not None else np.zeros(3)])
+            kf.P = np.diag([*np.diag(cov_p), *([4.0] * 3 if cov_v is None else np.diag(cov_v))])
+            kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])
+            self.kf, self.t, self.last_update_t = kf, t, t
+            return
+        if t < self.t:
+            age = self.t - t
+            v = v_W if v_W is not None else self.kf.x[3:6]
+            p_W = p_W + v * age
+            cov_p = cov_p + np.eye(3) * (0.5 * self.accel_sigma * age * age) ** 2 + \
+                (np.eye(3) * 1.0 if v_W is None else (cov_v if cov_v is not None else np.eye(3))) * age * age
+            t = self.t
+        self._predict_to(t)
+        if v_W is not None and cov_v is not None:
+            H = np.eye(6)
+            R = np.zeros((6, 6))
+            R[:3, :3], R[3:, 3:] = cov_p, cov_v
+            self.kf.update(np.concatenate([p_W, v_W]), R=R, H=H)
+        else:
+            # x = x + K (z - H x) ; P = (I - K H) P
+            self.kf.update(p_W, R=cov_p, H=np.hstack([np.eye(3), np.zeros((3, 3))]))
+        self.last_update_t = t
+
+    def estimate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(p_W, v_W, cov_p) predicted to time t, without changing the filter."""
+        if self.kf is None:
+            raise InvalidStateError("ball filter has no estimate yet")
+        dt = max(0.0, t - self.t)
+        x, P = self.kf.x, self.kf.P
+        p = x[0:3] + x[3:6] * dt
+        cov = P[0:3, 0:3] + (P[3:6, 3:6] * dt * dt) + np.eye(3) * (0.5 * self.accel_sigma * dt * dt) ** 2
+        return p, x[3:6].copy(), cov
+
+    def age(self, t: float) -> float:
+        """Time since the last measurement (s); inf before the first."""
+        return math.inf if self.last_update_t is None else t - self.last_update_t
