@@ -13,7 +13,6 @@ from aircatch.perception.range import estimate_from_track
 from aircatch.perception.tracker import BallTracker, BallTrackerParams
 
 
-@dataclass(frozen=True)
 # Camera pose and timing errors that the range-and-bearing covariance leaves out (m^2).
 _POSE_NOISE = np.eye(3) * 0.02 ** 2
 
