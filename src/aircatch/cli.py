@@ -52,6 +52,50 @@ def _cmd_world(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_run(args: argparse.Namespace) -> int:
+    from aircatch.config import load_scenario
+    from aircatch.experiments.mission_run import CameraMode, run_mission
+    from aircatch.experiments.run_outputs import RunRecorder
+
+    sc = load_scenario(args.scenario, seed=args.seed)
+    out = Path(args.out or f"runs/{sc.name}-seed{sc.seed}-{args.camera}")
+    rec = RunRecorder(out, video=not args.no_video)
+    result = run_mission(sc, camera=CameraMode(args.camera), hooks=[rec], progress=not args.json)
+    rec.finish(result)
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=2))
+    else:
+        print(f"{sc.name} seed {result.seed} ({result.camera} cameras): {result.cause}"
+              + (f" at {result.capture_time_s:.1f} s" if result.captured else "")
+              + f", {result.attempts} attempt(s), closest to the target drone {result.min_clearance_m:.2f} m; "
+              f"{result.duration_s:.0f} s simulated in {result.wall_s:.0f} s")
+        print(f"outputs in {out}/: summary.json trajectory.png range.png run.mcap"
+              + ("" if args.no_video else " mission.mp4"))
+    return 0 if result.captured else 1
+
+
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    from aircatch.config import load_scenario
+    from aircatch.experiments.campaign import run_campaign, save_campaign
+    from aircatch.experiments.mission_run import CameraMode
+
+    sc = load_scenario(args.scenario)
+    summary = run_campaign(sc, args.trials, workers=args.workers, camera=CameraMode(args.camera),
+                           first_seed=args.first_seed, progress=not args.json)
+    out = Path(args.out or f"runs/campaign-{sc.name}-{args.camera}-{args.trials}")
+    save_campaign(summary, out)
+    if args.json:
+        from dataclasses import asdict
+
+        d = asdict(summary)
+        d.pop("runs")
+        print(json.dumps(d, indent=2))
+    else:
+        print(summary.table())
+        print(f"\n{summary.trials} runs in {summary.wall_s:.0f} s; saved in {out}/")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "world":
         from aircatch.experiments.bench_world import bench_world
@@ -88,6 +132,26 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default=None, help="folder for summary.json, trajectory.png (and world.mp4)")
     s.add_argument("--json", action="store_true", help="print the summary as JSON")
     s.set_defaults(func=_cmd_world)
+
+    s = sub.add_parser("run", help="fly one mission and write its outputs folder")
+    s.add_argument("scenario")
+    s.add_argument("--seed", type=int, default=None)
+    s.add_argument("--camera", choices=["render", "model"], default="model",
+                   help="rendered images through the vision pipeline, or the fast camera model")
+    s.add_argument("--out", default=None, help="output folder (default runs/<scenario>-seed<N>-<camera>)")
+    s.add_argument("--no-video", action="store_true", help="skip the MP4 (faster in model mode)")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=_cmd_run)
+
+    s = sub.add_parser("campaign", help="N seeded missions in parallel; success rate and causes")
+    s.add_argument("scenario")
+    s.add_argument("--trials", type=int, default=20)
+    s.add_argument("--workers", type=int, default=1)
+    s.add_argument("--camera", choices=["render", "model"], default="model")
+    s.add_argument("--first-seed", type=int, default=0)
+    s.add_argument("--out", default=None)
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=_cmd_campaign)
 
     s = sub.add_parser("bench", help="benchmarks that print figures")
     s.add_argument("what", choices=["world"])

@@ -36,3 +36,23 @@ def plot_trajectories(traj: dict[str, np.ndarray], path: Path, title: str = "") 
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def plot_range(t: np.ndarray, ranges: dict[str, np.ndarray], path: Path, title: str = "",
+               capture_t: float | None = None) -> None:
+    """Ball range seen from the grabber's cameras over time (the paper's Fig. 9c)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for name, r in ranges.items():
+        ax.plot(t, r, ".", ms=2, label=name)
+    if capture_t is not None:
+        ax.axvline(capture_t, color="k", ls="--", lw=1, label=f"capture at {capture_t:.1f} s")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("ball range from camera (m)")
+    ax.set_ylim(bottom=0)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
