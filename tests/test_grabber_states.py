@@ -1,0 +1,171 @@
+"""The grabber's state machine on its own: scripted camera frames and a recording vehicle, no
+physics.  Transitions: report -> take-off -> transit -> track -> approach, a miss and a retry,
+the attempt limit, stale reports, a lost link and a ball that leaves the view."""
+
+import math
+
+import numpy as np
+import pytest
+
+from aircatch.config.models import CommsConfig
+from aircatch.geometry.pinhole import intrinsics_from_fovy
+from aircatch.geometry.rotations import R_BC_FORWARD
+from aircatch.messages import BallDetection, BallReport, CameraObservation, GrabReport, VehicleState
+from aircatch.mission.agent import TargetKnowledge
+from aircatch.mission.comms import MessageBus
+from aircatch.mission.grabber import GrabberAgent, GrabberOutcome, GrabberState
+from aircatch.vehicle.interface import FlightMode, Vehicle
+
+K = intrinsics_from_fovy(640, 480, 43.3)
+KNOW = TargetKnowledge(0.18, 1.5)
+
+
+class RecordingVehicle(Vehicle):
+    """Holds still at a pose and records what it is told; the test sets its mode."""
+
+    name = "grabber"
+
+    def __init__(self):
+        self.p = np.array([0.0, 0.0, 6.0])
+        self.flight_mode = FlightMode.DISARMED
+        self.commands, self.positions, self.arm = [], [], 0.0
+        self.switch = False
+        self.landed_called = False
+
+    def state(self):
+        return VehicleState(0.0, self.p.copy(), np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3))
+
+    def mode(self):
+        return self.flight_mode
+
+    def arm_and_takeoff(self, altitude_m):
+        self.flight_mode = FlightMode.TAKEOFF
+
+    def send_body_velocity(self, cmd):
+        self.commands.append(cmd)
+
+    def send_position(self, cmd):
+        self.positions.append(cmd)
+
+    def hold(self):
+        pass
+
+    def land(self):
+        self.landed_called = True
+        self.flight_mode = FlightMode.LAND
+
+    def lidar_altitude(self):
+        return 6.0
+
+    def set_arm_extension(self, extension_m):
+        self.arm = extension_m
+
+    def grab_switch(self):
+        return self.switch
+
+
+class ScriptedCamera:
+    """Sees the ball at range ``r(t)`` straight ahead while ``visible(t)``."""
+
+    def __init__(self, name, r, visible):
+        self.name, self.r, self.visible = name, r, visible
+        self.next_t = 0.0
+
+    def observe(self, t):
+        if t + 1e-9 < self.next_t:
+            return None
+        self.next_t += 1 / 30
+        dets = ()
+        if self.visible(t):
+            d = 2 * K.fy * math.tan(math.asin(0.09 / self.r(t)))
+            dets = (BallDetection(t, K.cx, K.cy, d, 1.0, False, np.eye(2) * 0.25, 0.3),)
+        return CameraObservation(t, self.name, dets, K, R_BC_FORWARD, np.zeros(3))
+
+
+def _grabber(make_scenario, body_visible, ee_visible, r_body=lambda t: 3.5, r_ee=lambda t: 1.5,
+             wait=True, **mission):
+    sc = make_scenario(uavs=[{"name": "grabber", "role": "grabber", "manipulator": {},
+                              "grabber": {"time_limit_s": 60.0, **mission},
+                              "cameras": [{"name": "body", "position_m": [0.1, 0, 0.2]},
+                                          {"name": "ee", "mount": "end_effector"}]}],
+                       comms=CommsConfig(drop_rate=0.0, latency_jitter_s=0.0).model_dump())
+    bus = MessageBus(sc.comms, np.random.default_rng(0))
+    veh = RecordingVehicle()
+    cams = {"body": ScriptedCamera("body", r_body, body_visible), "ee": ScriptedCamera("ee", r_ee, ee_visible)}
+    agent = GrabberAgent(sc.uavs[0], veh, cams, bus, KNOW, 20.0, initial_guess_W=np.array([8.0, 0, 6.0]),
+                         wait_for_report=wait)
+    bus.register("tracker")
+    return agent, veh, bus
+
+
+def _run(agent, veh, t0, t1, before=None):
+    t = t0
+    while t < t1:
+        if before:
+            before(t)
+        agent.tick(t)
+        if veh.flight_mode == FlightMode.TAKEOFF:
+            veh.flight_mode = FlightMode.HOLD
+        if veh.flight_mode == FlightMode.LAND:
+            veh.flight_mode = FlightMode.LANDED
+        t = round(t + 0.01, 6)
+    return t
+
+
+def _states(agent):
+    return [s.split(":")[0] for _, s in agent.log]
+
+
+def test_waits_for_a_report_then_flies_to_it_and_tracks(make_scenario):
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: t > 3.0, ee_visible=lambda t: False)
+    _run(agent, veh, 0.0, 1.0)
+    assert agent.state == GrabberState.WAIT and veh.flight_mode == FlightMode.DISARMED
+    bus.send(1.0, "tracker", BallReport(1.0, "tracker", np.array([10.0, 0, 6]), np.zeros(3), np.eye(3) * 0.1, 1))
+    t = _run(agent, veh, 1.0, 2.5)
+    assert "takeoff" in _states(agent) and agent.state == GrabberState.TRANSIT
+    goal = veh.positions[-1].p_W
+    assert goal[0] == pytest.approx(10.0 - 5.5, abs=0.3)  # stops the stand-off short of the ball
+    _run(agent, veh, t, 4.0)
+    assert agent.state == GrabberState.TRACK and veh.commands
+
+
+def test_stale_report_does_not_start_the_mission_and_lost_link_times_out(make_scenario):
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: False, ee_visible=lambda t: False,
+                               time_limit_s=20.0)
+    bus.send(9.0, "tracker", BallReport(1.0, "tracker", np.array([10.0, 0, 6]), np.zeros(3), np.eye(3), 1))
+    _run(agent, veh, 9.0, 25.0)
+    assert agent.perception.reports_rejected == 1
+    assert "takeoff" not in _states(agent)
+    assert agent.outcome == GrabberOutcome.LOST and veh.landed_called
+
+
+def test_miss_backs_off_and_retries_until_the_attempt_limit(make_scenario):
+    # The ball is always in the body camera at the stand-off; the end-effector camera sees it
+    # for a while, then it slips out of view without the switch closing: a miss, every time.
+    agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: True,
+                             ee_visible=lambda t: (t % 8.0) < 5.0, wait=False, max_attempts=2)
+    _run(agent, veh, 0.0, 50.0)
+    states = _states(agent)
+    assert states.count("approach") == 2 and states.count("backoff") == 2
+    assert agent.outcome == GrabberOutcome.MISSED and agent.attempts == 2
+    assert veh.arm == 0.0 and veh.landed_called
+
+
+def test_closed_switch_confirms_the_grab_and_reports_it(make_scenario):
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False)
+    t = _run(agent, veh, 0.0, 10.0)
+    assert agent.state == GrabberState.APPROACH
+    # A short bounce of the switch is not a grab.
+    veh.switch = True
+    t = _run(agent, veh, t, t + 0.1)
+    veh.switch = False
+    t = _run(agent, veh, t, t + 0.5)
+    assert agent.state == GrabberState.APPROACH
+    veh.switch = True
+    t = _run(agent, veh, t, t + 0.6)
+    assert agent.state == GrabberState.EGRESS and agent.outcome == GrabberOutcome.CAPTURED
+    got = bus.receive(t + 1.0, "tracker")
+    assert any(isinstance(m, GrabReport) and m.grabbed for m in got)
+    # Egress brakes gently: forward speed commands never increase.
+    fwd = [c.v_B[0] for c in veh.commands[-20:]]
+    assert all(b <= a + 1e-9 for a, b in zip(fwd, fwd[1:]))
