@@ -96,6 +96,15 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from aircatch.experiments.reproduce import reproduce
+
+    rep = reproduce(args.trials, args.render_trials, args.workers, Path(args.out), progress=True)
+    print(rep.markdown())
+    print(f"report written to {args.out}/report.md")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "world":
         from aircatch.experiments.bench_world import bench_world
@@ -152,6 +161,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default=None)
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=_cmd_campaign)
+
+    s = sub.add_parser("reproduce", help="the paper's three experiments as campaigns, with a report")
+    s.add_argument("--trials", type=int, default=200)
+    s.add_argument("--render-trials", type=int, default=10)
+    s.add_argument("--workers", type=int, default=1)
+    s.add_argument("--out", default="runs/reproduce")
+    s.set_defaults(func=_cmd_reproduce)
 
     s = sub.add_parser("bench", help="benchmarks that print figures")
     s.add_argument("what", choices=["world"])
