@@ -26,6 +26,9 @@ class TargetKnowledge:
 
     ball_diameter_m: float
     rod_length_m: float
+    # Width of the target drone as the drone detector's box sees it (m): a Mavic, 0.335 m
+    # diagonal.
+    drone_width_m: float = 0.335
 
 
 class Agent:

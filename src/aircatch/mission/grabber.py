@@ -16,7 +16,8 @@ import math
 import numpy as np
 
 from aircatch.geometry.rotations import camera_in_body, quat_to_matrix
-from aircatch.guidance.image_pd import CameraCommand, camera_to_heading_frame, image_pd
+from aircatch.guidance.image_pd import CameraCommand, ImageTarget, camera_to_heading_frame, image_pd
+from aircatch.guidance.target_switch import TargetSwitch, VisualTarget
 from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, PositionCommand
 from aircatch.mission.agent import Agent, image_target
 from aircatch.vehicle.interface import FlightMode
@@ -69,6 +70,7 @@ class GrabberAgent(Agent):
         self.arm_out = m.stroke_m
         self.initial_guess = None if initial_guess_W is None else np.asarray(initial_guess_W, float)
         self.wait_for_report = wait_for_report
+        self.switch = TargetSwitch()
         self.attempts = 0
         self.outcome: GrabberOutcome | None = None
         self.capture_t: float | None = None
@@ -145,8 +147,8 @@ class GrabberAgent(Agent):
             self.set_state(t, GrabberState.TRANSIT)
 
     def _transit(self, t, st, body, ee) -> None:
-        if body is not None and body.seen:
-            self.set_state(t, GrabberState.TRACK, "ball in view")
+        if body is not None and (body.seen or body.drone_seen):
+            self.set_state(t, GrabberState.TRACK, "ball in view" if body.seen else "drone in view")
             return
         est = self._fresh_estimate(t)
         goal = est[0] if est is not None else self.initial_guess
@@ -168,8 +170,8 @@ class GrabberAgent(Agent):
             self.set_state(t, GrabberState.SEARCH, "at the expected spot, nothing in view")
 
     def _search(self, t, st, body, ee) -> None:
-        if body is not None and body.seen:
-            self.set_state(t, GrabberState.TRACK, "ball in view")
+        if body is not None and (body.seen or body.drone_seen):
+            self.set_state(t, GrabberState.TRACK, "ball in view" if body.seen else "drone in view")
             return
         if self._fresh_estimate(t) is not None and t - self.state_since > 2.0:
             self.set_state(t, GrabberState.TRANSIT, "new estimate")
@@ -177,20 +179,38 @@ class GrabberAgent(Agent):
         self.send(BodyVelocityCommand(t, np.zeros(3), math.radians(self.mc.search_yaw_rate_deg_s)))
 
     def _track(self, t, st, body, ee) -> None:
-        if body is None or body.track is None or body.estimate is None:
+        if body is None:
+            return
+        if body.drone_seen:
+            self._seen_body_t = t
+        ball_r = body.estimate.range_m if body.seen and body.estimate is not None else None
+        drone_r = None
+        if body.drone_seen:
+            drone_r = body.obs.intrinsics.fx * self.know.drone_width_m / max(body.drone.d, 1.0)
+        target = self.switch.update(ball_r, drone_r)
+        if target == VisualTarget.NONE:
             if t - self._seen_body_t > self.mc.lost_timeout_s:
                 self._lost(t)
-            return
-        if t - self._seen_body_t > self.mc.lost_timeout_s:
-            self._lost(t)
-            return
+                return
+            if body.track is not None and body.estimate is not None:
+                target = VisualTarget.BALL  # coasting: keep guiding on the prediction
+            else:
+                self.send(BodyVelocityCommand(t, np.zeros(3), 0.0))
+                return
         K = body.obs.intrinsics
-        tgt = image_target(body)
+        if target == VisualTarget.DRONE:
+            # Guide on the drone, aiming at where its ball hangs: the rod's length below it.
+            d = body.drone
+            below = K.fy * (self.know.rod_length_m + self.know.ball_diameter_m) / drone_r
+            tgt = ImageTarget(d.u, d.v + below, d.du, d.dv, drone_r, 0.0)
+        else:
+            tgt = image_target(body)
         # Aim so the ring, not the camera, is at the ball's height.
         aim_v = K.cy + K.fy * self.cam_above_ring / max(tgt.range_m, 1.0)
         cmd = image_pd(tgt, K, self.cfg.guidance, self.mc.track_range_m, aim_px=(K.cx, aim_v))
         self.send(self._to_vehicle(t, cmd, self.body_cam))
-        settled = abs(tgt.range_m - self.mc.track_range_m) < 1.0 and abs(tgt.u - K.cx) < 40
+        settled = target == VisualTarget.BALL and abs(tgt.range_m - self.mc.track_range_m) < 1.0 \
+            and abs(tgt.u - K.cx) < 40
         if settled:
             self.vehicle.set_arm_extension(self.arm_out)
         if ee is not None and ee.seen and settled and t - self.state_since > 2.0:

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from aircatch.messages import BallEstimate, BallReport, BallTrack, CameraObservation, TrackState
+from aircatch.messages import (BallDetection, BallEstimate, BallReport, BallTrack, CameraObservation,
+                               TrackState)
 from aircatch.perception.ball_world_filter import BallWorldFilter
 from aircatch.perception.range import estimate_from_track
 from aircatch.perception.tracker import BallTracker, BallTrackerParams
@@ -25,11 +26,16 @@ class CameraView:
     obs: CameraObservation
     track: BallTrack | None
     estimate: BallEstimate | None
+    drone: BallTrack | None = None
 
     @property
     def seen(self) -> bool:
         """A confirmed track, updated by a detection in this frame."""
         return self.track is not None and self.track.state == TrackState.CONFIRMED
+
+    @property
+    def drone_seen(self) -> bool:
+        return self.drone is not None and self.drone.state == TrackState.CONFIRMED
 
 
 class BallPerception:
@@ -40,6 +46,8 @@ class BallPerception:
         self.diameter = ball_diameter_m
         self.tracker_params = tracker_params
         self._trackers: dict[str, BallTracker] = {}
+        # The drone's boxes are tracked with the same filter on (centre, width).
+        self._drone_trackers: dict[str, BallTracker] = {}
         self._views: dict[str, CameraView] = {}
         self.world = BallWorldFilter()
         self.reports_used = 0
@@ -56,7 +64,11 @@ class BallPerception:
             est = estimate_from_track(obs.intrinsics, track, self.diameter, obs.R_WC, obs.p_W)
             if track.state == TrackState.CONFIRMED:
                 self.world.update(obs.t, est.p_W, est.cov_W + _POSE_NOISE)
-        view = CameraView(obs, track, est)
+        drone = None
+        if obs.drone_boxes or obs.camera in self._drone_trackers:
+            dt = self._drone_trackers.setdefault(obs.camera, BallTracker(self.tracker_params))
+            drone = dt.step(obs.t, [_box_as_detection(obs.t, b) for b in obs.drone_boxes])
+        view = CameraView(obs, track, est, drone)
         self._views[obs.camera] = view
         return view
 
@@ -72,3 +84,10 @@ class BallPerception:
 
     def view(self, camera: str) -> CameraView | None:
         return self._views.get(camera)
+
+
+def _box_as_detection(t: float, box) -> BallDetection:
+    x0, y0, x1, y1, score = box
+    w = max(x1 - x0, y1 - y0)
+    return BallDetection(t, 0.5 * (x0 + x1), 0.5 * (y0 + y1), float(w), float(score), False,
+                         np.eye(2) * (0.1 * w) ** 2, 0.1 * w)
