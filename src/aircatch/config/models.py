@@ -229,6 +229,9 @@ class GuidanceConfig(StrictModel):
     max_climb_mps: Pos = 1.5
     max_forward_mps: Pos = 3.0
     max_backward_mps: Pos = 1.5
+    # No guidance command may take the vehicle below this height (m, lidar): descent is cut
+    # and turned into a climb under it.
+    min_altitude_m: Pos = 2.0
 
 
 class GrabberMissionConfig(StrictModel):

@@ -112,13 +112,12 @@ class MissionRun:
     def _camera(self, name: str, rng: np.random.Generator):
         rate = self.scenario.sim.camera_rate_hz
         if self.camera_mode == CameraMode.RENDER:
-            from aircatch.perception.cascade import BallCascade
             from aircatch.sensors.rendered_camera import RenderedBallCamera
 
-            return RenderedBallCamera(self.rig, name, rate, BallCascade())
-        from aircatch.sensors.camera_model import ModelBallCamera, load_params
+            return RenderedBallCamera(self.rig, name, rate)
+        from aircatch.sensors.camera_model import ModelBallCamera
 
-        return ModelBallCamera(self.sim.world, self.rig, name, rate, load_params(), rng)
+        return ModelBallCamera(self.sim.world, self.rig, name, rate, None, rng)
 
     @property
     def t(self) -> float:

@@ -10,6 +10,8 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
+import numpy as np
+
 from aircatch.config.models import UavConfig
 from aircatch.guidance.image_pd import ImageTarget
 from aircatch.messages import BodyVelocityCommand
@@ -83,6 +85,10 @@ class Agent:
             self.log.append((t, f"{state.value}{': ' + why if why else ''}"))
 
     def send(self, cmd: BodyVelocityCommand) -> None:
+        """Send a velocity command, never one that sinks below the guidance floor."""
+        floor = self.cfg.guidance.min_altitude_m
+        if cmd.v_B[2] < 0.0 and self.vehicle.lidar_altitude() < floor:
+            cmd = BodyVelocityCommand(cmd.t, np.array([cmd.v_B[0], cmd.v_B[1], 0.5]), cmd.yaw_rate)
         self.vehicle.send_body_velocity(cmd)
         self.last_command = cmd
 

@@ -64,9 +64,8 @@ class GrabberAgent(Agent):
         cams = {c.name: c for c in self.cfg.cameras}
         self.R_BC = {n: camera_in_body(c.pitch_up_deg, c.mount.value == "end_effector", m.basket_tilt_deg)
                      for n, c in cams.items()}
-        # Height of the body camera above the ring's centre with the arm out (m): the body
-        # camera aims this much above the ball so the ring sits at the ball's height.
-        self.cam_above_ring = cams[self.body_cam].position_m[2] - m.mount_m[2]
+        # Height of the body camera on its mast (m): transit puts the camera at the ball's height.
+        self.body_cam_height = cams[self.body_cam].position_m[2]
         self.arm_out = m.stroke_m
         self.initial_guess = None if initial_guess_W is None else np.asarray(initial_guess_W, float)
         self.wait_for_report = wait_for_report
@@ -164,7 +163,7 @@ class GrabberAgent(Agent):
             p = goal - np.array([d[0], d[1], 0.0]) / horiz * stand
         else:
             p = st.p_W.copy()
-        p[2] = goal[2] + self.cam_above_ring * 0.5
+        p[2] = goal[2] - self.body_cam_height
         self.vehicle.send_position(PositionCommand(t, p, yaw=yaw))
         if horiz <= stand + 0.5 and est is None:
             self.set_state(t, GrabberState.SEARCH, "at the expected spot, nothing in view")
@@ -205,9 +204,9 @@ class GrabberAgent(Agent):
             tgt = ImageTarget(d.u, d.v + below, d.du, d.dv, drone_r, 0.0)
         else:
             tgt = image_target(body)
-        # Aim so the ring, not the camera, is at the ball's height.
-        aim_v = K.cy + K.fy * self.cam_above_ring / max(tgt.range_m, 1.0)
-        cmd = image_pd(tgt, K, self.cfg.guidance, self.mc.track_range_m, aim_px=(K.cx, aim_v))
+        # The ball at the image centre: the camera above the ring then looks over the basket,
+        # whose ring and claws would hide a ball aimed at the ring's height.
+        cmd = image_pd(tgt, K, self.cfg.guidance, self.mc.track_range_m)
         self.send(self._to_vehicle(t, cmd, self.body_cam))
         settled = target == VisualTarget.BALL and abs(tgt.range_m - self.mc.track_range_m) < 1.0 \
             and abs(tgt.u - K.cx) < 40
