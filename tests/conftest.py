@@ -25,7 +25,7 @@ def scenario(**overrides) -> Scenario:
         "uavs": [{"name": "grabber", "role": "grabber", "start_m": [0.0, 0.0, 0.0],
                   "manipulator": {},
                   "cameras": [{"name": "grabber_body", "position_m": [0.1, 0.0, 0.2]},
-                              {"name": "grabber_ee", "mount": "end_effector"}]}],
+                              {"name": "grabber_ee", "mount": "end_effector", "pitch_up_deg": -12.0}]}],
     }
     base.update(overrides)
     return parse_scenario(base)

@@ -106,6 +106,20 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.what == "perception":
+        from aircatch.perception.bench import bench_perception
+
+        r = bench_perception(n_frames=args.frames, drone_frames=max(args.frames // 6, 10))
+        if args.json:
+            print(json.dumps(r, indent=2))
+        else:
+            b, d = r["ball"], r["drone"]
+            print(f"ball detection + tracking, 640x480, one core: {b['fps']:.0f} frames/s "
+                  f"({b['detect_ms']:.2f} ms detect + {b['track_ms']:.2f} ms track per frame; "
+                  f"{b['fps_cpu']:.0f} frames/s of CPU time)")
+            print(f"drone detector, {d['frame'][0]}x{d['frame'][1]} -> {d['input_size']} px input, "
+                  f"{d['threads']} thread: {d['fps']:.0f} frames/s ({d['ms_median']:.1f} ms median)")
+        return 0
     if args.what == "world":
         from aircatch.experiments.bench_world import bench_world
 
@@ -119,6 +133,163 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                   f"{r['with_cameras_rtf']:.2f}x real time ({r['render_ms_per_frame']:.1f} ms per frame)")
         return 0
     raise AircatchError(f"unknown benchmark {args.what!r}")
+
+
+def _cmd_dataset(args: argparse.Namespace) -> int:
+    from aircatch.config import load_scenario
+    from aircatch.experiments.dataset import render_dataset
+    from aircatch.experiments.synthetic import AugmentSettings
+
+    sc = load_scenario(args.scenario)
+    cmd = (f"aircatch dataset render {args.scenario} --frames {args.frames} --out {args.out} "
+           f"--seed {args.seed}" + (f" --camera {args.camera}" if args.camera else "")
+           + (f" --format {args.format}" if args.format != "png" else ""))
+    if args.no_augment:
+        cmd += " --no-augment"
+    r = render_dataset(sc, args.frames, args.out, seed=args.seed, camera=args.camera,
+                       image_format=args.format, progress=not args.json, command=cmd,
+                       augment=None if args.no_augment else AugmentSettings())
+    if args.json:
+        print(json.dumps(r.__dict__, indent=2))
+    else:
+        print(f"{r.out}: {r.n_frames} frames, {r.n_ball_boxes} ball, {r.n_drone_boxes} drone and "
+              f"{r.n_decoy_boxes} decoy-ball boxes, {r.n_empty} frames without objects (see README.txt)")
+    return 0
+
+
+def _fmt(x: object, spec: str) -> str:
+    return "n/a" if x is None else format(x, spec)
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    if args.what == "ball":
+        from aircatch.perception.ball_eval import evaluate_ball
+
+        r = evaluate_ball(args.data)
+    else:
+        from aircatch.perception.drone_detector import DroneDetector, evaluate_drone
+
+        r = evaluate_drone(args.data, DroneDetector(args.model) if args.model else None)
+    if args.json:
+        print(json.dumps(r, indent=2))
+        return 0
+    print(f"{args.what} detector on {r['data']}: {r['n_images']} images, {r['n_gt']} objects, "
+          f"{r['n_pred']} detections")
+    print(f"  precision {_fmt(r['precision'], '.3f')}  recall {_fmt(r['recall'], '.3f')}  "
+          f"AP50 {_fmt(r['ap50'], '.3f')}  median centre error {_fmt(r['median_centre_error_px'], '.2f')} px")
+    if args.what == "ball":
+        print(f"  recall of balls >= {r['min_diameter_px']:g} px and >= {r['min_visible']:.0%} visible: "
+              f"{_fmt(r['recall_min_size'], '.3f')} ({r['n_gt_min_size']} balls)")
+        near = r["range_error_median_near"]
+        print(f"  median range error {_fmt(r['range_error_median'] and 100 * r['range_error_median'], '.2f')} % "
+              f"({r['n_range']} balls), within {r['near_m']:g} m {_fmt(near and 100 * near, '.2f')} % "
+              f"({r['n_range_near']})")
+        print(f"  frames with a false detection: {r['n_frames_with_false_positive']} of {r['n_images']} "
+              f"({_fmt(r['false_positive_frame_rate'] and 100 * r['false_positive_frame_rate'], '.2f')} %); "
+              f"decoy-ball detections set aside: {r['n_decoy_detections']}")
+    if r.get("n_corrupt_images"):
+        print(f"  {r['n_corrupt_images']} corrupt images skipped")
+    return 0
+
+
+def _cmd_fit(args: argparse.Namespace) -> int:
+    from aircatch.config import load_scenario
+    from aircatch.experiments.fit_camera_model import fit_from_renders
+    from aircatch.sensors.camera_model import DEFAULT_PARAMS_PATH
+
+    sc = load_scenario(args.scenario)
+    out = Path(args.out) if args.out else DEFAULT_PARAMS_PATH
+    p = fit_from_renders(sc, n_frames=args.frames, seed=args.seed, camera=args.camera, out=out,
+                         progress=not args.json)
+    if args.json:
+        print(json.dumps(p.to_dict(), indent=2))
+        return 0
+    print(f"camera model fitted on {args.frames} rendered frames of {sc.name!r}: written to {out}")
+    print(f"  {'d px':>11s} {'n':>5s} {'miss':>6s} {'sigma_c':>8s} {'bias_d':>7s} {'sigma_d':>8s}")
+    t = p.full
+    for k in range(len(p.bins_px) - 1):
+        print(f"  {p.bins_px[k]:5.1f}-{p.bins_px[k + 1]:5.1f} {t.n[k]:5d} {t.miss_prob[k]:6.3f} "
+              f"{t.centre_sigma_px[k]:8.3f} {t.diameter_bias_px[k]:7.3f} {t.diameter_sigma_px[k]:8.3f}")
+    fp = p.false_positives
+    print(f"  false positives: {fp.rate_per_frame:.4f} per frame ({fp.n} in the fit); border-cut balls: "
+          f"{sum(p.cut.n)}")
+    return 0
+
+
+def _cmd_sitl(args: argparse.Namespace) -> int:
+    import logging
+
+    from aircatch.config import load_scenario
+    from aircatch.experiments.sitl import SitlOptions, run_sitl
+    from aircatch.mission.udp_comms import parse_address
+    from aircatch.vehicle.mavlink_config import ArmServoConfig
+
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr,
+                        format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    sc = load_scenario(args.scenario, seed=args.seed)
+    arm = ArmServoConfig()
+    if args.arm_servo:
+        try:
+            ch, lo, hi = (int(x) for x in args.arm_servo.split(","))
+            arm = ArmServoConfig(channel=ch, pwm_retracted=lo, pwm_extended=hi)
+        except ValueError:
+            raise AircatchError(f"--arm-servo is CHANNEL,PWM_RETRACTED,PWM_EXTENDED, got {args.arm_servo!r}") from None
+    opts = SitlOptions(base_port=args.base_port, camera_base_port=args.camera_base_port, host=args.host,
+                       speedup=args.speedup, camera_mode=args.camera, outs=tuple(parse_address(o) for o in args.out),
+                       arm_servo=arm, wait_clients=args.wait_clients)
+    result = run_sitl(sc, opts, args.duration or sc.sim.duration_s)
+    d = result.to_dict()
+    if args.json:
+        print(json.dumps(d, indent=2))
+    else:
+        caught = [n for n, v in result.ball_in_basket.items() if v]
+        print(f"{sc.name}: {result.duration_s:.1f} s simulated in {result.wall_s:.1f} s; ball "
+              + (f"in the basket of {', '.join(caught)}" if caught else
+                 "still attached" if result.ball_attached else "released, not caught"))
+    return 0
+
+
+def _cmd_fly(args: argparse.Namespace) -> int:
+    import logging
+
+    from aircatch.config.models import Role
+    from aircatch.onboard.runner import OnboardRunner
+    from aircatch.vehicle.mavlink_config import load_fly_config
+
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr,
+                        format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+    cfg = load_fly_config(args.config)
+    if args.scenario:
+        cfg = cfg.model_copy(update={"scenario": args.scenario})
+    if args.uav:
+        cfg = cfg.model_copy(update={"uav": args.uav})
+    runner = OnboardRunner(cfg, Role(args.role), connect=args.connect, cameras=args.camera or [],
+                           dry_run=args.dry_run)
+    result = runner.run()
+    if args.json:
+        print(json.dumps(result.to_dict()))
+    else:
+        print(f"{result.uav} ({result.role}{', dry run' if result.dry_run else ''}): {result.outcome}, "
+              f"mission state {result.mission_state or '-'}, {result.duration_s:.1f} s"
+              + (f"; error: {result.error}" if result.error else ""))
+        for t, s in result.safety_events:
+            print(f"  safety {t:8.2f} s  {s}")
+    if result.error:
+        raise AircatchError(result.error)
+    return 0 if result.ok else 1
+
+
+def _cmd_abort(args: argparse.Namespace) -> int:
+    from aircatch.mission.udp_comms import parse_address, send_abort
+    from aircatch.vehicle.mavlink_config import load_fly_config
+
+    cfg = load_fly_config(args.config)
+    peers = [parse_address(p) for p in (args.peer or cfg.comms.peers)]
+    if not peers:
+        raise AircatchError("no peers: give --peer HOST:PORT or a config with comms.peers")
+    n = send_abort(peers, cfg.comms.secret(), args.reason)
+    print(f"abort sent to {len(peers)} peer(s), {n} datagram burst(s)")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -169,13 +340,84 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", default="runs/reproduce")
     s.set_defaults(func=_cmd_reproduce)
 
+    s = sub.add_parser("dataset", help="synthetic labelled data sets")
+    s.add_argument("action", choices=["render"])
+    s.add_argument("scenario", help="packaged scenario name or YAML file (its world and camera)")
+    s.add_argument("--frames", type=int, required=True, help="number of frames")
+    s.add_argument("--out", required=True, help="folder to create (images/, labels/, README.txt)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--camera", default=None, help="UAV camera to render (default: the first)")
+    s.add_argument("--format", choices=["png", "jpg"], default="png")
+    s.add_argument("--no-augment", action="store_true",
+                   help="frames as rendered (no blur or noise), as the rendered camera sees them")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=_cmd_dataset)
+
+    s = sub.add_parser("eval", help="detector figures on a labelled YOLO folder")
+    s.add_argument("what", choices=["ball", "drone"])
+    s.add_argument("--data", required=True, help="YOLO folder (e.g. from `aircatch dataset render`)")
+    s.add_argument("--model", default=None, help="drone detector ONNX file (default: the packaged one)")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=_cmd_eval)
+
+    s = sub.add_parser("fit", help="fit models to the real pipeline")
+    s.add_argument("what", choices=["camera-model"])
+    s.add_argument("--frames", type=int, default=1500, help="rendered frames to fit on (default 1500)")
+    s.add_argument("--out", default=None, help="JSON file (default: the packaged parameters)")
+    s.add_argument("--scenario", default="decoys", help="world to render (default: decoys)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--camera", default=None)
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=_cmd_fit)
+
     s = sub.add_parser("bench", help="benchmarks that print figures")
-    s.add_argument("what", choices=["world"])
+    s.add_argument("what", choices=["world", "perception"])
+    s.add_argument("--frames", type=int, default=300, help="frames to time (perception)")
     s.add_argument("--seconds", type=float, default=20.0, help="simulated seconds to time")
     s.add_argument("--render-seconds", type=float, default=5.0,
                    help="simulated seconds to time with the cameras rendering")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=_cmd_bench)
+
+    s = sub.add_parser("sitl", help="the simulated world in real time, each UAV a MAVLink (ArduCopter) endpoint")
+    s.add_argument("scenario")
+    s.add_argument("--base-port", type=int, default=14550, help="UAV i listens on udp BASE+i (default 14550)")
+    s.add_argument("--camera-base-port", type=int, default=None,
+                   help="UAV i's camera feed on udp CAMBASE+i (default BASE+100)")
+    s.add_argument("--host", default="127.0.0.1", help="address to listen on (default loopback)")
+    s.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second")
+    s.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the scenario's)")
+    s.add_argument("--seed", type=int, default=None)
+    s.add_argument("--camera", choices=["model", "render", "none"], default="model",
+                   help="camera feed: model detections, rendered JPEG frames, or none")
+    s.add_argument("--out", action="append", default=[], metavar="HOST:PORT",
+                   help="also send every UAV's telemetry here (a ground station's port); repeatable")
+    s.add_argument("--arm-servo", default=None, metavar="CH,PWM_IN,PWM_OUT",
+                   help="servo output driving the arm (default 9,1100,1900)")
+    s.add_argument("--wait-clients", action="store_true",
+                   help="start the clock when every grabber and tracker has a MAVLink client")
+    s.add_argument("--json", action="store_true")
+    s.add_argument("-v", "--verbose", action="store_true")
+    s.set_defaults(func=_cmd_sitl)
+
+    s = sub.add_parser("fly", help="run one UAV's onboard agent in real time (MAVLink vehicle, cameras, UDP comms)")
+    s.add_argument("--role", choices=["grabber", "tracker"], required=True)
+    s.add_argument("--connect", default=None, help="pymavlink connection string (default: the config's)")
+    s.add_argument("--camera", action="append", default=None, metavar="[NAME=]SOURCE",
+                   help="V4L2 device, video file or sitl:HOST:PORT; repeatable, NAME= picks the camera")
+    s.add_argument("--config", default=None, help="fly config YAML (see docs/flying.md)")
+    s.add_argument("--scenario", default=None, help="override the config's scenario")
+    s.add_argument("--uav", default=None, help="override the config's UAV name")
+    s.add_argument("--dry-run", action="store_true", help="perception and guidance only; print the commands")
+    s.add_argument("--json", action="store_true")
+    s.add_argument("-v", "--verbose", action="store_true")
+    s.set_defaults(func=_cmd_fly)
+
+    s = sub.add_parser("abort", help="send an authenticated operator abort to the UAVs")
+    s.add_argument("--config", default=None, help="fly config holding comms.key and comms.peers")
+    s.add_argument("--peer", action="append", default=None, metavar="HOST:PORT")
+    s.add_argument("--reason", default="operator abort")
+    s.set_defaults(func=_cmd_abort)
     return p
 
 

@@ -244,10 +244,15 @@ class GrabberMissionConfig(StrictModel):
     # Relative speed at which the ring goes through the ball (m/s): fast enough that the
     # impact pulls the ball off its attachment, slow enough that the basket keeps it.
     closing_speed_mps: Pos = 1.4
-    # Range (m, end-effector camera) below which the approach is committed.
-    commit_range_m: Pos = 1.2
-    # Lateral alignment (m) required before committing.
+    # Gain of the correction across the basket's axis in the terminal phase (1/s).
+    align_gain: Pos = 1.5
+    # Before the run-in, the ring is held this far (m) behind the ball along its axis until it
+    # is lined up within the tolerance (m) for the settle time (s).
+    align_range_m: Pos = 2.5
     align_tolerance_m: Pos = 0.06
+    align_settle_s: Pos = 0.5
+    # Time constant of the low-pass on the ball velocity fed forward (s).
+    ball_velocity_filter_s: Pos = 1.0
     # Speed of the gentle braking once the ball is in the basket (m/s^2).
     egress_decel_mps2: Pos = 0.5
     # The grab switch must stay closed this long to count (s): debounce.

@@ -32,6 +32,20 @@ def camera_in_body(pitch_up_deg: float, on_end_effector: bool, basket_tilt_deg: 
     return R
 
 
+def level_rotation(R_WC: np.ndarray) -> np.ndarray:
+    """Axes of a virtual camera at the same place looking the same way horizontally but level
+    (no pitch, no roll): the frame in which image errors do not move with the vehicle's tilt."""
+    f = np.array([R_WC[0, 2], R_WC[1, 2], 0.0])
+    n = np.linalg.norm(f)
+    if n < 1e-6:
+        # Looking straight up or down: keep the camera's own x as "right".
+        f = np.cross(R_WC[:, 0], [0.0, 0.0, 1.0])
+        n = np.linalg.norm(f)
+    f /= n
+    x = np.cross(f, [0.0, 0.0, 1.0])
+    return np.column_stack([x, np.cross(f, x), f])
+
+
 def quat_to_rows(q) -> tuple[float, ...]:
     """R of a unit quaternion as a row-major 9-tuple of floats: the fast path for loops that
     run per control tick on single vehicles."""

@@ -76,19 +76,17 @@ def image_pd(target: ImageTarget, K: CameraIntrinsics, g: GuidanceConfig,
                          _clip(forward, -g.max_backward_mps, g.max_forward_mps))
 
 
-def camera_to_heading_frame(cmd: CameraCommand, R_BC: np.ndarray, R_WB: np.ndarray, t: float
+def camera_to_heading_frame(cmd: CameraCommand, R_WC: np.ndarray, yaw: float, t: float
                             ) -> BodyVelocityCommand:
     """Turn a camera-frame command into the heading-frame velocity the autopilot takes.
 
     The translational part (forward along the optical axis, climb along the camera's up axis
-    -y_C) is rotated camera -> body -> world with the vehicle's present attitude, then back into
-    the heading frame with yaw only, so a camera pitched by the vehicle's tilt or mounted on the
-    tilted basket still moves the vehicle along its line of sight.  The yaw rate is about world
-    up, as the autopilot applies it.
+    -y_C) is rotated into the world with the camera's attitude R_WC (the real camera's, or a
+    level virtual camera's), then into the vehicle's heading frame with its yaw only, so a
+    camera on the tilted basket still moves the vehicle along its line of sight.  The yaw rate
+    is about world up, as the autopilot applies it.
     """
-    v_C = np.array([0.0, -cmd.climb, cmd.forward])
-    v_W = R_WB @ (R_BC @ v_C)
-    yaw = math.atan2(R_WB[1, 0], R_WB[0, 0])
+    v_W = R_WC @ np.array([0.0, -cmd.climb, cmd.forward])
     c, s = math.cos(yaw), math.sin(yaw)
     v_H = np.array([c * v_W[0] + s * v_W[1], -s * v_W[0] + c * v_W[1], v_W[2]])
     return BodyVelocityCommand(t=t, v_B=v_H, yaw_rate=cmd.yaw_rate)

@@ -8,6 +8,7 @@ real-time loop): it reads time only from its argument, talks to the autopilot on
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,9 +87,16 @@ class Agent:
 
     def send(self, cmd: BodyVelocityCommand) -> None:
         """Send a velocity command, never one that sinks below the guidance floor."""
-        floor = self.cfg.guidance.min_altitude_m
-        if cmd.v_B[2] < 0.0 and self.vehicle.lidar_altitude() < floor:
-            cmd = BodyVelocityCommand(cmd.t, np.array([cmd.v_B[0], cmd.v_B[1], 0.5]), cmd.yaw_rate)
+        g = self.cfg.guidance
+        v = np.array(cmd.v_B, dtype=float)
+        # Whatever the guidance computed, the command stays inside the guidance limits.
+        h = math.hypot(v[0], v[1])
+        if h > g.max_forward_mps:
+            v[:2] *= g.max_forward_mps / h
+        v[2] = min(max(v[2], -g.max_climb_mps), g.max_climb_mps)
+        if v[2] < 0.0 and self.vehicle.lidar_altitude() < g.min_altitude_m:
+            v[2] = 0.5
+        cmd = BodyVelocityCommand(cmd.t, v, cmd.yaw_rate)
         self.vehicle.send_body_velocity(cmd)
         self.last_command = cmd
 

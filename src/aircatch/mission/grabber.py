@@ -15,8 +15,8 @@ import math
 
 import numpy as np
 
-from aircatch.geometry.rotations import camera_in_body, quat_to_matrix
-from aircatch.guidance.image_pd import CameraCommand, ImageTarget, camera_to_heading_frame, image_pd
+from aircatch.geometry.rotations import quat_to_matrix
+from aircatch.guidance.image_pd import ImageTarget, camera_to_heading_frame, image_pd
 from aircatch.guidance.target_switch import TargetSwitch, VisualTarget
 from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, PositionCommand
 from aircatch.mission.agent import Agent, image_target
@@ -33,6 +33,7 @@ class GrabberState(enum.Enum):
     TRANSIT = "transit"
     SEARCH = "search"
     TRACK = "track_ball"
+    ALIGN = "align"
     APPROACH = "approach"
     EGRESS = "egress"
     BACKOFF = "backoff"
@@ -62,11 +63,14 @@ class GrabberAgent(Agent):
         self.body_cam = next(c.name for c in self.cfg.cameras if c.mount.value == "body")
         self.ee_cam = next(c.name for c in self.cfg.cameras if c.mount.value == "end_effector")
         cams = {c.name: c for c in self.cfg.cameras}
-        self.R_BC = {n: camera_in_body(c.pitch_up_deg, c.mount.value == "end_effector", m.basket_tilt_deg)
-                     for n, c in cams.items()}
+        # The ring's centre lies this far ahead of the end-effector camera along the basket's
+        # axis (m): the camera sits just in front of the base.
+        self._ring_ahead_of_ee_cam = m.basket_depth_m - 0.03 - cams[self.ee_cam].position_m[0]
         # Height of the body camera on its mast (m): transit puts the camera at the ball's height.
         self.body_cam_height = cams[self.body_cam].position_m[2]
         self.arm_out = m.stroke_m
+        self._arm_travel_s = m.stroke_m / m.speed_mps
+        self._arm_out_since: float | None = None
         self.initial_guess = None if initial_guess_W is None else np.asarray(initial_guess_W, float)
         self.wait_for_report = wait_for_report
         self.switch = TargetSwitch()
@@ -76,6 +80,9 @@ class GrabberAgent(Agent):
         self.min_clearance_est = math.inf
         self._switch_since: float | None = None
         self._seen_ee_t = -math.inf
+        self._last_ee_range = math.inf
+        self._aligned_since: float | None = None
+        self._v_ball = np.zeros(3)
         self._seen_body_t = -math.inf
         self._egress_v0 = 0.0
         self._search_origin = None
@@ -119,6 +126,7 @@ class GrabberAgent(Agent):
     def _give_up(self, t, outcome: GrabberOutcome, why: str) -> None:
         self.outcome = outcome
         self.vehicle.set_arm_extension(0.0)
+        self._arm_out_since = None
         self.bus.send(t, self.name, GrabReport(t, self.name, False, seq=self.attempts))
         self.vehicle.land()
         self.set_state(t, GrabberState.LAND, why)
@@ -207,16 +215,41 @@ class GrabberAgent(Agent):
         # The ball at the image centre: the camera above the ring then looks over the basket,
         # whose ring and claws would hide a ball aimed at the ring's height.
         cmd = image_pd(tgt, K, self.cfg.guidance, self.mc.track_range_m)
-        self.send(self._to_vehicle(t, cmd, self.body_cam))
+        self.send(camera_to_heading_frame(cmd, body.R_WV, st.yaw, t))
         settled = target == VisualTarget.BALL and abs(tgt.range_m - self.mc.track_range_m) < 1.0 \
             and abs(tgt.u - K.cx) < 40
-        if settled:
+        if settled and self._arm_out_since is None:
             self.vehicle.set_arm_extension(self.arm_out)
-        if ee is not None and ee.seen and settled and t - self.state_since > 2.0:
+            self._arm_out_since = t
+        # The arm moves the centre of mass: let the autopilot settle on it before lining up.
+        arm_ready = self._arm_out_since is not None and t - self._arm_out_since > self._arm_travel_s + 1.0
+        if ee is not None and ee.seen and settled and arm_ready:
+            self.set_state(t, GrabberState.ALIGN, "end-effector camera on the ball")
+
+    def _align(self, t, st, body, ee) -> None:
+        if ee is None or ee.estimate is None or t - self._seen_ee_t > self.mc.lost_timeout_s:
+            self.set_state(t, GrabberState.TRACK, "end-effector camera lost the ball")
+            return
+        if not ee.seen:
+            # A coasting track's prediction is no measurement: keep station on the ball's
+            # last known motion until it is seen again.
+            fresh = self._fresh_estimate(t)
+            v = fresh[1] if fresh is not None else np.zeros(3)
+            c, s_ = math.cos(st.yaw), math.sin(st.yaw)
+            self.send(BodyVelocityCommand(t, np.array([c * v[0] + s_ * v[1], -s_ * v[0] + c * v[1], v[2]]), 0.0))
+            self._aligned_since = None
+            return
+        across = self._terminal(t, st, ee, closing=False)
+        if across > self.mc.align_tolerance_m:
+            self._aligned_since = None
+        elif self._aligned_since is None:
+            self._aligned_since = t
+        elif t - self._aligned_since >= self.mc.align_settle_s:
             self.attempts += 1
             self.set_state(t, GrabberState.APPROACH, f"attempt {self.attempts}")
 
     def _approach(self, t, st, body, ee) -> None:
+        self._aligned_since = None
         if self.vehicle.grab_switch():
             if self._switch_since is None:
                 self._switch_since = t
@@ -229,29 +262,54 @@ class GrabberAgent(Agent):
                 return
         else:
             self._switch_since = None
-        recent = ee is not None and ee.estimate is not None and t - self._seen_ee_t < 0.6
-        if not recent:
-            # Out of the end-effector camera's view: either in the basket (the switch will
-            # tell) or missed; keep going straight for a moment, then back off.
-            if t - self._seen_ee_t > 1.0 and self._switch_since is None:
-                self._start_backoff(t, "ball left the end-effector camera without a grab")
-                return
-            self.send(BodyVelocityCommand(t, np.array([self.mc.closing_speed_mps * 0.6, 0.0, 0.0]), 0.0))
+        if ee is None or not ee.seen:
+            # Out of the end-effector camera's view: close in, the ball fills or leaves the
+            # frame as it enters the ring; hold the last command (the closing speed must not
+            # drop, or the ball is nudged off at the mouth and falls) and let the switch tell.
+            # Far out, or for too long, it is a miss.
+            if t - self._seen_ee_t > 1.0 or self._last_ee_range > 2.0:
+                if self._switch_since is None:
+                    self._start_backoff(t, "ball left the end-effector camera without a grab")
+                    return
+            if self.last_command is not None:
+                self.send(BodyVelocityCommand(t, self.last_command.v_B, 0.0))
             return
-        K = ee.obs.intrinsics
-        tgt = image_target(ee)
-        lat = image_pd(tgt, K, self.cfg.guidance, tgt.range_m)
-        # Closing-speed regulator in place of eq. 3's range term: keep the relative speed at
-        # the set value all the way in, so the impact pulls the ball off (see the config).
-        closing = -tgt.range_rate_mps
-        forward = self._forward_speed(st) + 0.8 * (self.mc.closing_speed_mps - closing)
-        forward = min(max(forward, 0.0), self.cfg.guidance.max_forward_mps)
-        # Metric side and height corrections at close range, where pixel gains are too weak.
-        side = (K.cx - tgt.u) / K.fx * tgt.range_m
-        up = (K.cy - tgt.v) / K.fy * tgt.range_m
-        cmd = CameraCommand(lat.yaw_rate, lat.climb + 1.5 * up, forward)
-        v = self._to_vehicle(t, cmd, self.ee_cam)
-        self.send(BodyVelocityCommand(t, v.v_B + np.array([0.0, 1.5 * side, 0.0]), v.yaw_rate))
+        self._last_ee_range = ee.estimate.range_m
+        self._terminal(t, st, ee, closing=True)
+
+    def _terminal(self, t, st, ee, closing: bool) -> float:
+        """Line the ring up with the ball and, when ``closing``, put it through at the closing
+        speed; returns the distance of the ball from the run-in line through the ring (m).
+
+        The ball's offset from the ring centre is taken in the world frame, from the
+        end-effector camera's range-and-bearing estimate and its pose at the frame, so the
+        vehicle's own pitching does not enter the error.  The command is the ball's velocity
+        (world filter) plus a correction across the basket's axis, and along it either the
+        closing speed or a P term holding the alignment range.  The heading turns the basket
+        towards the ball (eq. 1 in bearing form).
+        """
+        est, R_WC = ee.estimate, ee.obs.R_WC
+        ring_W = ee.obs.p_W + R_WC[:, 2] * self._ring_ahead_of_ee_cam
+        e = est.p_W - ring_W
+        # The run-in is level, along the vehicle's heading: the error across it is the ball's
+        # offset to the left and up.  (Across the basket's own tilted axis it would move with
+        # the vehicle's pitch and couple the vertical loop to the horizontal one.)
+        fwd = np.array([math.cos(st.yaw), math.sin(st.yaw), 0.0])
+        along = float(e @ fwd)
+        across = e - fwd * along
+        v_ball = self._ball_velocity(t)
+        speed = self.mc.closing_speed_mps if closing else \
+            self.cfg.guidance.kp_r * (along - self.mc.align_range_m)
+        v_W = v_ball + self.mc.align_gain * across + speed * fwd
+        c, s = math.cos(st.yaw), math.sin(st.yaw)
+        v_H = np.array([c * v_W[0] + s * v_W[1], -s * v_W[0] + c * v_W[1], v_W[2]])
+        # Eq. 1 in bearing form keeps the basket facing the ball: the ball's horizontal bearing
+        # from the vehicle rather than its pixel column, which the arm's lever arm would distort.
+        b = est.p_W - st.p_W
+        wmax = math.radians(self.cfg.guidance.max_yaw_rate_deg_s)
+        yaw_rate = max(-wmax, min(wmax, math.remainder(math.atan2(b[1], b[0]) - st.yaw, 2 * math.pi)))
+        self.send(BodyVelocityCommand(t, v_H, yaw_rate))
+        return float(np.linalg.norm(across))
 
     def _egress(self, t, st, body, ee) -> None:
         v = max(0.0, self._egress_v0 - self.mc.egress_decel_mps2 * (t - self.state_since))
@@ -259,6 +317,7 @@ class GrabberAgent(Agent):
         self.send(BodyVelocityCommand(t, np.array([v, 0.0, -0.3 if v > 0 else 0.0]), 0.0))
         if v == 0.0 and t - self.state_since > self._egress_v0 / self.mc.egress_decel_mps2 + 1.0:
             self.vehicle.set_arm_extension(0.0)
+            self._arm_out_since = None
             if t - self.state_since > self._egress_v0 / self.mc.egress_decel_mps2 + 3.0:
                 self.vehicle.land()
                 self.set_state(t, GrabberState.LAND)
@@ -294,11 +353,17 @@ class GrabberAgent(Agent):
         self.vehicle.set_arm_extension(self.arm_out)
         self.set_state(t, GrabberState.BACKOFF, why)
 
+    def _ball_velocity(self, t) -> np.ndarray:
+        """The ball's velocity for feed-forward: the world filter's, low-passed (1 s).  Its
+        range-wise component carries the lag of the range estimate, which moves with our own
+        motion; fed forward raw it closes a loop that makes the vehicle surge back and forth."""
+        fresh = self._fresh_estimate(t)
+        v = fresh[1] if fresh is not None else np.zeros(3)
+        a = min(1.0, self.dt / self.mc.ball_velocity_filter_s)
+        self._v_ball = (1 - a) * self._v_ball + a * v
+        return self._v_ball
+
     def _forward_speed(self, st) -> float:
         R = quat_to_matrix(st.q_WB)
         yaw = math.atan2(R[1, 0], R[0, 0])
         return float(st.v_W[0] * math.cos(yaw) + st.v_W[1] * math.sin(yaw))
-
-    def _to_vehicle(self, t, cmd: CameraCommand, camera: str) -> BodyVelocityCommand:
-        st = self.vehicle.state()
-        return camera_to_heading_frame(cmd, self.R_BC[camera], quat_to_matrix(st.q_WB), t)

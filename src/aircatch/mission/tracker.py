@@ -8,7 +8,6 @@ import math
 
 import numpy as np
 
-from aircatch.geometry.rotations import camera_in_body, quat_to_matrix
 from aircatch.guidance.image_pd import camera_to_heading_frame, image_pd
 from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, PositionCommand
 from aircatch.mission.agent import Agent, image_target
@@ -41,8 +40,6 @@ class TrackerAgent(Agent):
         super().__init__(*args, **kwargs)
         self.tc = self.cfg.tracker
         self.cam = self.cfg.cameras[0].name
-        c = self.cfg.cameras[0]
-        self.R_BC = camera_in_body(c.pitch_up_deg, False)
         self.route = lawnmower(*arena_size, self.tc.search_lane_m)
         self._leg = 0
         self._spun = 0.0
@@ -126,7 +123,7 @@ class TrackerAgent(Agent):
             self.set_state(t, TrackerState.SEARCH, "ball lost from view")
             return
         cmd = image_pd(image_target(view), view.obs.intrinsics, self.cfg.guidance, self.tc.standoff_m)
-        self.send(camera_to_heading_frame(cmd, self.R_BC, quat_to_matrix(st.q_WB), t))
+        self.send(camera_to_heading_frame(cmd, view.R_WV, st.yaw, t))
 
     def _land(self, t, st, view) -> None:
         if self.vehicle.mode() == FlightMode.LANDED:

@@ -57,6 +57,13 @@ class BallDetectorParams:
     # semi-axes depart from their mean by up to 9 % in the corners of a 640x480, fy 605 px view.
     inside_tol: float = 0.1
     max_candidates: int = 16
+    # Polygon test (strict pass): the outline's radial residual that neither the circle nor an
+    # ellipse explains (left after removing the mean and the first two harmonics of r(angle))
+    # may be at most max_outline_rms_px + max_outline_rms_rel * radius.  A ball leaves the pixel
+    # grid's quantisation, about 0.3 px at any size (0.5 px with noise and blur); a red box seen
+    # corner-on has a hexagonal outline that leaves about 5 % of its radius.
+    max_outline_rms_px: float = 0.45
+    max_outline_rms_rel: float = 0.02
     # Floor of the reported 1-sigma centre and diameter uncertainty (px).
     sigma_floor_px: float = 0.25
 
@@ -337,6 +344,8 @@ def _judge(mask: np.ndarray, cnts: list, pts: np.ndarray, fit: tuple, cut: bool,
     fill = _fill_ratio(mask.shape, cnts, cx, cy, radius)
     if fill < p.min_fill - slack or (not relaxed and coverage * fill < p.min_score):
         return None
+    if not relaxed and len(q) >= 16 and _polygonal(ang, res[inl], r, p):
+        return None
     n = max(len(q), 1)
     rms = float(np.sqrt(np.mean(res[inl] ** 2))) if len(q) else radius
     visible = max(n_vis / n_bins, 1e-3)
@@ -344,6 +353,16 @@ def _judge(mask: np.ndarray, cnts: list, pts: np.ndarray, fit: tuple, cut: bool,
     # less, hence the division by the visible fraction.
     return _Circle(cx, cy, radius, coverage * fill, cut,
                    float(np.sqrt(2.0 / n) * rms / visible), float(np.sqrt(1.0 / n) * rms / visible))
+
+
+def _polygonal(ang: np.ndarray, res: np.ndarray, r: float, p: BallDetectorParams) -> bool:
+    """Is an outline with radial residuals ``res`` (px) at angles ``ang`` (rad) about its circle a
+    polygon rather than the image of a sphere (a circle or an ellipse)?"""
+    # res = a0 + a1 cos + b1 sin + a2 cos 2 + b2 sin 2 + e: an offset circle and an ellipse
+    A = np.stack([np.ones_like(ang), np.cos(ang), np.sin(ang), np.cos(2 * ang), np.sin(2 * ang)], axis=1)
+    coef, *_ = np.linalg.lstsq(A, res, rcond=None)
+    e = res - A @ coef
+    return float(np.sqrt(np.mean(e * e))) > p.max_outline_rms_px + p.max_outline_rms_rel * r
 
 
 def _fill_ratio(shape: tuple[int, int], cnts: list, cx: float, cy: float, radius: float) -> float:

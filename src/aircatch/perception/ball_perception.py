@@ -3,12 +3,14 @@ track, and the world-frame filter that also takes the other UAVs' reports."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from aircatch.messages import (BallDetection, BallEstimate, BallReport, BallTrack, CameraObservation,
                                TrackState)
+from aircatch.errors import InvalidStateError
+from aircatch.geometry.rotations import level_rotation
 from aircatch.perception.ball_world_filter import BallWorldFilter
 from aircatch.perception.range import estimate_from_track
 from aircatch.perception.tracker import BallTracker, BallTrackerParams
@@ -27,6 +29,8 @@ class CameraView:
     track: BallTrack | None
     estimate: BallEstimate | None
     drone: BallTrack | None = None
+    # Axes of the level virtual camera the tracks live in (see BallPerception).
+    R_WV: np.ndarray | None = None
 
     @property
     def seen(self) -> bool:
@@ -40,16 +44,25 @@ class CameraView:
 
 class BallPerception:
     """Per-UAV perception state.  Feed it observations as they come (:meth:`ingest`) and the
-    other UAVs' reports (:meth:`ingest_report`); read :meth:`view` and :attr:`world`."""
+    other UAVs' reports (:meth:`ingest_report`); read :meth:`view` and :attr:`world`.
+
+    Detections are moved into a level virtual camera (same centre and heading, no pitch or roll)
+    before tracking, so the tracks, their rates and the image errors of eqs. 1-2 do not swing
+    with the vehicle's tilt: a multirotor pitches several degrees to accelerate, which moves the
+    image by tens of pixels and would otherwise feed straight back into the guidance.
+    """
 
     def __init__(self, ball_diameter_m: float, tracker_params: BallTrackerParams | None = None) -> None:
         self.diameter = ball_diameter_m
+        # Below this apparent size (px) a track gives no range: a few pixels are too few for one.
+        self.min_track_px = 3.0
         self.tracker_params = tracker_params
         self._trackers: dict[str, BallTracker] = {}
         # The drone's boxes are tracked with the same filter on (centre, width).
         self._drone_trackers: dict[str, BallTracker] = {}
         self._views: dict[str, CameraView] = {}
         self.world = BallWorldFilter()
+        self.bad_estimates = 0
         self.reports_used = 0
         self.reports_rejected = 0
         self._last_seq: dict[str, int] = {}
@@ -58,17 +71,26 @@ class BallPerception:
         tracker = self._trackers.get(obs.camera)
         if tracker is None:
             tracker = self._trackers[obs.camera] = BallTracker(self.tracker_params)
-        track = tracker.step(obs.t, list(obs.detections))
+        R_WV = level_rotation(obs.R_WC)
+        R_VC = R_WV.T @ obs.R_WC
+        K = obs.intrinsics
+        track = tracker.step(obs.t, [_derotate(K, R_VC, d) for d in obs.detections])
         est = None
-        if track is not None and track.state in (TrackState.CONFIRMED, TrackState.COASTING):
-            est = estimate_from_track(obs.intrinsics, track, self.diameter, obs.R_WC, obs.p_W)
-            if track.state == TrackState.CONFIRMED:
+        if track is not None and track.state in (TrackState.CONFIRMED, TrackState.COASTING) \
+                and track.d >= self.min_track_px:
+            try:
+                est = estimate_from_track(K, track, self.diameter, R_WV, obs.p_W)
+            except InvalidStateError:
+                # A track whose circle no ball could make (a diverged coast): no estimate.
+                self.bad_estimates += 1
+                est = None
+            if est is not None and track.state == TrackState.CONFIRMED:
                 self.world.update(obs.t, est.p_W, est.cov_W + _POSE_NOISE)
         drone = None
         if obs.drone_boxes or obs.camera in self._drone_trackers:
             dt = self._drone_trackers.setdefault(obs.camera, BallTracker(self.tracker_params))
-            drone = dt.step(obs.t, [_box_as_detection(obs.t, b) for b in obs.drone_boxes])
-        view = CameraView(obs, track, est, drone)
+            drone = dt.step(obs.t, [_derotate(K, R_VC, _box_as_detection(obs.t, b)) for b in obs.drone_boxes])
+        view = CameraView(obs, track, est, drone, R_WV)
         self._views[obs.camera] = view
         return view
 
@@ -91,3 +113,11 @@ def _box_as_detection(t: float, box) -> BallDetection:
     w = max(x1 - x0, y1 - y0)
     return BallDetection(t, 0.5 * (x0 + x1), 0.5 * (y0 + y1), float(w), float(score), False,
                          np.eye(2) * (0.1 * w) ** 2, 0.1 * w)
+
+
+def _derotate(K, R_VC: np.ndarray, det: BallDetection) -> BallDetection:
+    """The detection as the level virtual camera would see it (same size and uncertainty)."""
+    ray = R_VC @ np.array([(det.u - K.cx) / K.fx, (det.v - K.cy) / K.fy, 1.0])
+    if ray[2] <= 1e-6:
+        return det
+    return replace(det, u=K.fx * ray[0] / ray[2] + K.cx, v=K.fy * ray[1] / ray[2] + K.cy)

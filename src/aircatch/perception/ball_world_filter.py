@@ -19,10 +19,11 @@ class BallWorldFilter:
     Parameters
     ----------
     accel_sigma : white-acceleration noise (m/s^2): the ball swings on its rod and the drone
-        turns, so a few m/s^2.
+        turns; 1 m/s^2 follows a 1.5 m pendulum swinging by 10 degrees and keeps the velocity
+        smooth enough to feed forward.
     """
 
-    def __init__(self, accel_sigma: float = 2.0) -> None:
+    def __init__(self, accel_sigma: float = 1.0) -> None:
         self.accel_sigma = accel_sigma
         self.kf: KalmanFilter | None = None
         self.t: float | None = None

@@ -94,6 +94,21 @@ def bench_ball(n_frames: int = 300, seed: int = 0) -> dict:
     }
 
 
+def bench_perception(n_frames: int = 300, drone_frames: int = 50) -> dict:
+    """`aircatch bench perception`: frames/s of ball detection + tracking (:func:`bench_ball`) and
+    of the drone detector (its own :func:`~aircatch.perception.drone_detector.bench_drone`), each
+    on one core at 640x480.
+
+    Raises
+    ------
+    ModelError
+        If the drone detector's model cannot be loaded.
+    """
+    from aircatch.perception.drone_detector import bench_drone
+
+    return {"ball": bench_ball(n_frames), "drone": bench_drone(drone_frames)}
+
+
 if __name__ == "__main__":
     for key, value in bench_ball().items():
         print(f"{key}: {value:.3f}" if isinstance(value, float) else f"{key}: {value}")

@@ -53,7 +53,8 @@ def ball_in_camera(K: CameraIntrinsics, u: float, v: float, d_px: float, diamete
         raise InvalidStateError(f"apparent diameter must be positive, got {d_px} px")
     xn, yn = (u - K.cx) / K.fx, (v - K.cy) / K.fy
     target = np.array([np.hypot(xn, yn), d_px / (2.0 * K.fy)])
-    z = np.array([np.arctan(target[0]), np.arctan(target[1])])  # (theta, alpha)
+    z0 = np.array([np.arctan(target[0]), np.arctan(target[1])])  # (theta, alpha), on-axis answer
+    z = z0.copy()
     for _ in range(20):
         g = np.array(sphere_ellipse(*z)) - target
         if np.max(np.abs(g)) < 1e-12:
@@ -65,7 +66,9 @@ def ball_in_camera(K: CameraIntrinsics, u: float, v: float, d_px: float, diamete
         # Keep the iterate where the model is defined: sphere wholly in front of the camera.
         z[1] = np.clip(z[1], 1e-9, np.pi / 2 - 1e-6)
         z[0] = np.clip(z[0], 0.0, np.pi / 2 - z[1] - 1e-6)
-    theta, alpha = z
+    # Near the edge of the model's domain (a big ball far off-axis) Newton can step out of
+    # it; the on-axis answer is then the best there is.
+    theta, alpha = z if np.all(np.isfinite(z)) else z0
     r = 0.5 * diameter_m / np.sin(alpha)
     phi = np.arctan2(yn, xn)
     return r * np.array([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)])

@@ -53,6 +53,12 @@ class BallTrackerParams:
     tentative_max_misses: int = 1
     # A confirmed track coasts this long without detections before it is lost (s).
     coast_time_s: float = 2.5
+    # Re-acquisition: a track coasting for at least this long (s) takes back a detection outside
+    # its gate if its diameter is within this ratio of the predicted one, and restarts its
+    # motion there (same id).  The prediction of a ball that left the view keeps the exit
+    # velocity, while the ball comes back wherever the UAV's turn brings it.
+    reacquire_after_s: float = 0.2
+    reacquire_size_ratio: float = 1.5
     # The predicted diameter is kept above this (px): a shrinking ball out of view must not
     # reach a zero or negative size.
     min_diameter_px: float = 1.0
@@ -95,6 +101,10 @@ class BallTracker:
             return self._start(t, detections)
         self._predict(dt)
         det = self._associate(detections)
+        if det is None and self._state is TrackState.COASTING:
+            det = self._reacquire(t, detections)
+            if det is not None:
+                self._restart(det)
         if det is not None:
             self._update(det)
             self._hits += 1
@@ -175,6 +185,26 @@ class BallTracker:
             if m2 <= best_m2:
                 best, best_m2 = det, m2
         return best
+
+    def _reacquire(self, t: float, detections: list[BallDetection]) -> BallDetection | None:
+        """The detection of consistent size, if the track has been out of sight long enough."""
+        p = self.params
+        if t - self._t_seen < p.reacquire_after_s or not detections:
+            return None
+        d_pred = float(self._kf.x[2])
+        ratio = lambda det: abs(np.log(max(det.diameter_px, 1e-6) / d_pred))  # noqa: E731
+        best = min(detections, key=lambda det: (ratio(det), -det.score))
+        return best if ratio(best) <= np.log(p.reacquire_size_ratio) else None
+
+    def _restart(self, det: BallDetection) -> None:
+        """Put the state at a re-acquired detection with the uncertainty of a new track."""
+        # x = [u, v, d, 0, 0, dd] ;  P = blockdiag(R, P_rates0)
+        p, kf = self.params, self._kf
+        dd = float(kf.x[5])
+        kf.x = np.array([det.u, det.v, det.diameter_px, 0.0, 0.0, dd])
+        kf.P = np.zeros((6, 6))
+        kf.P[:3, :3] = self._R(det)
+        kf.P[3:, 3:] = np.diag([p.init_rate_sigma_uv, p.init_rate_sigma_uv, p.init_rate_sigma_d]) ** 2
 
     def _update(self, det: BallDetection) -> None:
         # K = P H' S^-1 ;  x = x + K y ;  P = (I - K H) P (I - K H)' + K R K' (Joseph form)

@@ -135,7 +135,8 @@ def parse_label_file(path: Path) -> tuple[np.ndarray, np.ndarray]:
             np.array(classes, dtype=np.int64))
 
 
-def _label_path(image_path: Path, root: Path) -> Path:
+def label_path(image_path: Path, root: Path) -> Path:
+    """The label file of an image of the folder ``root`` (which may not exist: a negative)."""
     beside = image_path.with_suffix(".txt")
     rel = image_path.relative_to(root)
     if rel.parts and rel.parts[0] == "images":
@@ -162,7 +163,7 @@ def read_yolo_folder(root: str | Path) -> YoloFolder:
         raise DatasetError(f"data folder {root} holds no image ({', '.join(IMAGE_SUFFIXES)})")
     folder = YoloFolder(root=root)
     for img in images:
-        lab = _label_path(img, root)
+        lab = label_path(img, root)
         if lab.is_file():
             boxes, classes = parse_label_file(lab)
             if len(boxes) == 0:

@@ -14,4 +14,4 @@ uavs:
     manipulator: {}
     cameras:
       - {name: grabber_body, mount: body, position_m: [0.1, 0.0, 0.2]}
-      - {name: grabber_ee, mount: end_effector}
+      - {name: grabber_ee, mount: end_effector, pitch_up_deg: -12.0}

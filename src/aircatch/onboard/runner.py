@@ -1,0 +1,395 @@
+"""`aircatch fly`: one agent (grabber or tracker) in real time on an onboard computer.
+
+Cameras (V4L2, a video file, or the simulator's feed) through the image pipeline, the vehicle
+over MAVLink behind the safety layer, the other UAVs over authenticated UDP, the agent of
+:mod:`aircatch.mission` unchanged.  ``--dry-run`` swaps the vehicle for one that records and
+prints what would be sent, and the network for a local bus.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import signal
+import sys
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from typing import TextIO
+
+import numpy as np
+
+from aircatch.config import load_scenario
+from aircatch.config.models import CommsConfig, Role, Scenario, UavConfig
+from aircatch.errors import AircatchError, ScenarioError
+from aircatch.mission.agent import Agent, TargetKnowledge
+from aircatch.mission.comms import MessageBus
+from aircatch.mission.grabber import GrabberAgent, GrabberOutcome, GrabberState
+from aircatch.mission.tracker import TrackerAgent, TrackerState
+from aircatch.mission.udp_comms import PeerStatus, UdpBus, parse_address
+from aircatch.onboard.cameras import (
+    ArmEstimate, CameraMountModel, OnboardBallCamera, Undistorter, ideal_intrinsics, open_source)
+from aircatch.onboard.dry_run import DryRunVehicle
+from aircatch.vehicle.clock import ManualClock, ScaledClock
+from aircatch.vehicle.interface import FlightMode
+from aircatch.vehicle.mavlink_config import FlyConfig
+from aircatch.vehicle.safety import SafetyState, SafeVehicle
+
+log = logging.getLogger("aircatch.fly")
+
+
+@dataclass
+class FlyResult:
+    """What one onboard run reports."""
+
+    uav: str
+    role: str
+    dry_run: bool
+    ok: bool
+    outcome: str
+    mission_state: str
+    duration_s: float
+    wall_s: float
+    mission_log: list[tuple[float, str]]
+    safety_events: list[tuple[float, str]]
+    comms: dict[str, int]
+    commands: dict[str, int] = field(default_factory=dict)
+    frames: dict[str, int] = field(default_factory=dict)
+    error: str | None = None
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["mission_log"] = [(round(t, 3), s) for t, s in self.mission_log]
+        d["safety_events"] = [(round(t, 3), s) for t, s in self.safety_events]
+        return d
+
+
+def pick_uav(sc: Scenario, role: Role, name: str | None) -> UavConfig:
+    """The scenario UAV this computer flies."""
+    if name is not None:
+        for u in sc.uavs:
+            if u.name == name:
+                if u.role != role:
+                    raise ScenarioError(f"UAV {name!r} of scenario {sc.name!r} is a {u.role.value}, not a {role.value}")
+                return u
+        raise ScenarioError(f"scenario {sc.name!r} has no UAV {name!r}; it has {[u.name for u in sc.uavs]}")
+    for u in sc.uavs:
+        if u.role == role:
+            return u
+    raise ScenarioError(f"scenario {sc.name!r} has no {role.value}")
+
+
+def arena_fence(sc: Scenario, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    a = sc.arena
+    return (np.array([-a.size_x / 2 + margin, -a.size_y / 2 + margin, 0.0]),
+            np.array([a.size_x / 2 - margin, a.size_y / 2 - margin, a.height - margin]))
+
+
+def parse_camera_args(args: list[str], uav: UavConfig, cfg: FlyConfig) -> dict[str, str]:
+    """Camera name -> source, from ``--camera [NAME=]SOURCE`` and the config.  A bare source goes
+    to the UAV's first camera, a ``sitl:`` feed to all of them."""
+    names = [c.name for c in uav.cameras]
+    out = {n: c.source for n, c in cfg.cameras.items() if c.source is not None}
+    for n in out:
+        if n not in names:
+            raise ScenarioError(f"cameras.{n}: UAV {uav.name} has cameras {names}")
+    for a in args:
+        name, sep, src = a.partition("=")
+        if sep and not name.startswith(("sitl", "/")):
+            if name not in names:
+                raise ScenarioError(f"--camera {a}: UAV {uav.name} has cameras {names}")
+            out[name] = src
+        elif a.startswith("sitl:"):
+            for n in names:
+                out.setdefault(n, a)
+        else:
+            if not names:
+                raise ScenarioError(f"UAV {uav.name} has no camera")
+            out[names[0]] = a
+    return out
+
+
+class _LazyDroneDetector:
+    """The drone detector, loaded at the first frame that needs it (a simulator feed of
+    detections never does)."""
+
+    def __init__(self) -> None:
+        self._det = None
+
+    def detect(self, image, t=None):
+        if self._det is None:
+            from aircatch.perception.drone_detector import DroneDetector
+
+            try:
+                self._det = DroneDetector()
+            except AircatchError as e:
+                raise AircatchError(f"drone detector: {e} (set drone_detector: false to fly without it)") from None
+        return self._det.detect(image, t)
+
+
+class OnboardRunner:
+    """Builds and runs one UAV's onboard stack (see the module's description)."""
+
+    def __init__(self, cfg: FlyConfig, role: Role, *, connect: str | None = None, cameras: list[str] = (),
+                 dry_run: bool = False, out: TextIO | None = None, scenario: Scenario | None = None) -> None:
+        self.cfg = cfg
+        self.role = role
+        self.dry_run = dry_run
+        self.out = out if out is not None else sys.stdout
+        self.sc = scenario or load_scenario(cfg.scenario)
+        self.uav = pick_uav(self.sc, role, cfg.uav)
+        self.camera_specs = parse_camera_args(list(cameras), self.uav, cfg)
+        if not self.camera_specs:
+            raise ScenarioError(f"no camera source for {self.uav.name}: give --camera")
+        self.connect_url = connect
+        self._abort = threading.Event()
+        self._abort_reason = ""
+        self._closers: list = []
+        self.agent: Agent | None = None
+
+    # --------------------------------------------------------------------------- building
+    def _clock(self):
+        files = all(not (s.startswith("sitl:") or s.isdigit() or s.startswith("/dev/"))
+                    for s in self.camera_specs.values())
+        if self.dry_run and files:
+            return ManualClock()  # a video file in a dry run: as fast as it decodes, frame-exact
+        return ScaledClock(self.cfg.time_scale)
+
+    def _vehicle(self, clock):
+        u, cfg = self.uav, self.cfg
+        if self.dry_run:
+            dr = cfg.dry_run
+            p = np.array(dr.position_m if dr.position_m is not None else
+                         (u.start_m[0], u.start_m[1], u.start_m[2] + u.hold_altitude_m), float)
+            return DryRunVehicle(u.name, p, math.radians(dr.yaw_deg if dr.position_m is not None else u.start_yaw_deg),
+                                 clock, self.out, label=self._state_label, has_arm=u.manipulator is not None)
+        from aircatch.vehicle.mavlink_vehicle import MavlinkVehicle
+
+        mcfg = cfg.mavlink if self.connect_url is None else cfg.mavlink.model_copy(update={"url": self.connect_url})
+        origin = mcfg.local_origin_W_m if mcfg.local_origin_W_m is not None else u.start_m
+        has_arm = u.manipulator is not None
+        v = MavlinkVehicle(u.name, mcfg, origin, arm=cfg.arm_servo if has_arm else None,
+                           stroke_m=u.manipulator.stroke_m if has_arm else None,
+                           grab=cfg.grab_switch if has_arm else None, clock=clock)
+        self._closers.append(v.close)
+        v.connect()
+        deadline = time.monotonic() + mcfg.heartbeat_timeout_s
+        while not v.has_state():
+            if time.monotonic() > deadline:
+                raise AircatchError(f"{u.name}: no position and attitude from the autopilot; is "
+                                    "LOCAL_POSITION_NED streamed (EKF origin set)?")
+            time.sleep(0.05)
+        return v
+
+    def _bus(self):
+        if self.dry_run:
+            return MessageBus(CommsConfig(latency_s=0.0, latency_jitter_s=0.0, drop_rate=0.0),
+                              np.random.default_rng(0))
+        c = self.cfg.comms
+        bus = UdpBus(parse_address(c.bind), [parse_address(p) for p in c.peers], c.secret(),
+                     max_age_s=c.max_age_s, max_rate_hz=c.max_rate_hz)
+        self._closers.append(bus.close)
+        return bus
+
+    def _cameras(self, clock, vehicle) -> dict[str, OnboardBallCamera]:
+        u = self.uav
+        from aircatch.perception.cascade import BallCascade
+
+        drone = _LazyDroneDetector() if self.cfg.drone_detector else None
+        receivers: dict = {}
+        cams = {}
+        self._arm_est = None
+        if u.manipulator is not None:
+            self._arm_est = ArmEstimate(u.manipulator.speed_mps, u.manipulator.stroke_m)
+        ext = (lambda: self._arm_est.value) if self._arm_est is not None else (lambda: 0.0)
+        for c in u.cameras:
+            spec = self.camera_specs.get(c.name)
+            if spec is None:
+                log.warning("%s: camera %s has no source; the agent flies without it", u.name, c.name)
+                continue
+            ccfg = self.cfg.cameras.get(c.name)
+            cal = ccfg.calibration if ccfg is not None else None
+            src = open_source(spec, c, clock, receivers, cal)
+            self._closers.append(src.close)
+            und = Undistorter(cal) if cal is not None else None
+            K = und.K if und is not None else ideal_intrinsics(c)
+            cams[c.name] = OnboardBallCamera(c.name, src, K, CameraMountModel(c, u.manipulator), vehicle.state,
+                                             ext, BallCascade(drone_detector=drone), und)
+        for rx in receivers.values():
+            self._closers.append(rx.close)
+        return cams
+
+    def _state_label(self) -> str:
+        a = self.agent
+        return "" if a is None or a.state is None else a.state.value
+
+    def _target_position(self):
+        a = self.agent
+        if a is None:
+            return None
+        w = a.perception.world
+        t = self._now
+        if not w.initialised or w.age(t) > 3.0:
+            return None
+        p, _, _ = w.estimate(t)
+        k = a.know
+        return p + np.array([0.0, 0.0, k.rod_length_m + k.ball_diameter_m / 2])
+
+    def request_abort(self, reason: str) -> None:
+        """Abort (land or RTL, then exit); a second request exits at once."""
+        if self._abort.is_set() and reason in ("SIGINT", "SIGTERM"):
+            raise KeyboardInterrupt
+        self._abort_reason = reason
+        self._abort.set()
+
+    # ------------------------------------------------------------------------------ running
+    def run(self) -> FlyResult:
+        wall0 = time.monotonic()
+        clock = self._clock()
+        self._now = clock()
+        old = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                old[sig] = signal.signal(sig, lambda s, f: self.request_abort(signal.Signals(s).name))
+        error = None
+        try:
+            vehicle = self._vehicle(clock)
+            bus = self._bus()
+            cams = self._cameras(clock, vehicle)
+            fence = (np.array(self.cfg.safety.fence_min_m), np.array(self.cfg.safety.fence_max_m)) \
+                if self.cfg.safety.fence_min_m is not None else arena_fence(self.sc, self.cfg.safety.fence_margin_m)
+            safe = SafeVehicle(vehicle, self.cfg.safety, *fence, target_position=self._target_position,
+                               abort_action=self.cfg.abort_action)
+            self.safe, self.vehicle, self.bus, self.cams = safe, vehicle, bus, cams
+            self.agent = self._agent(safe, cams, bus)
+            self._loop(clock)
+        except AircatchError as e:
+            error = str(e)
+            log.error("%s", e)
+        finally:
+            for sig, h in old.items():
+                signal.signal(sig, h)
+            for c in reversed(self._closers):
+                try:
+                    c()
+                except Exception as e:  # noqa: BLE001 - closing must go on
+                    log.debug("close failed: %s", e)
+        return self._result(clock, time.monotonic() - wall0, error)
+
+    def _agent(self, vehicle, cams, bus) -> Agent:
+        sc, u = self.sc, self.uav
+        know = TargetKnowledge(sc.target.rod.ball_diameter_m, sc.target.rod.rod_length_m)
+        common = (u, vehicle, cams, bus, know, sc.sim.guidance_rate_hz)
+        if self.role == Role.GRABBER:
+            guess = self.cfg.initial_guess_m
+            if guess is None:
+                guess = np.array(sc.target.pattern.center_m) - np.array([0.0, 0.0, know.rod_length_m])
+            has_tracker = any(x.role == Role.TRACKER for x in sc.uavs)
+            return GrabberAgent(*common, initial_guess_W=np.asarray(guess, float),
+                                wait_for_report=has_tracker and not self.dry_run)
+        return TrackerAgent(*common, arena_size=(sc.arena.size_x, sc.arena.size_y))
+
+    def _loop(self, clock) -> None:
+        cfg, agent, safe, vehicle, bus = self.cfg, self.agent, self.safe, self.vehicle, self.bus
+        dt = 1.0 / cfg.loop_rate_hz
+        limit = cfg.max_duration_s or self.sc.sim.duration_s + 60.0
+        mav = getattr(vehicle, "link_age", None) is not None
+        watch_comms = not self.dry_run and bool(cfg.comms.peers)
+        next_status = 0.0
+        t_start = clock()
+        ended_at = None
+        aborted_at = None
+        n_log = 0
+        next_t = t_start
+        while True:
+            t = clock()
+            self._now = t
+            if self._abort.is_set() and safe.safety_state != SafetyState.ABORTED:
+                safe.abort(t, self._abort_reason or "abort")
+            aborts = getattr(bus, "aborts", None)
+            if aborts and safe.safety_state != SafetyState.ABORTED:
+                safe.abort(t, f"operator abort from {aborts[-1].sender}: {aborts[-1].reason}")
+            cam_t = [c.last_frame_t for c in self.cams.values()]
+            camera_age = (t - min(cam_t)) if cam_t and all(math.isfinite(x) for x in cam_t) else \
+                (t - t_start if cam_t else None)
+            safe.supervise(t, camera_age=None if self.dry_run else camera_age,
+                           # Lost comms counts once the other UAVs have been heard from.
+                           comms_age=(t - bus.last_rx_t) if watch_comms and math.isfinite(bus.last_rx_t) else None,
+                           link_age=vehicle.link_age() if mav else None,
+                           pilot_override=bool(getattr(vehicle, "pilot_override", False)))
+            err = getattr(vehicle, "error", None)
+            if err is not None:
+                raise err
+            if self._arm_est is not None:
+                self._arm_est.update(t, getattr(vehicle, "arm_extension_commanded", 0.0))
+            try:
+                agent.tick(t)
+            except AircatchError as e:
+                if "received yet" not in str(e):
+                    raise
+            while n_log < len(agent.log):
+                lt, text = agent.log[n_log]
+                n_log += 1
+                log.info("%s: mission %.2f s: %s", self.uav.name, lt, text)
+            if not self.dry_run and t >= next_status:
+                next_status = t + 1.0
+                bus.send(t, self.uav.name, PeerStatus(t, self.uav.name, self._state_label(),
+                                                      vehicle.mode() not in (FlightMode.DISARMED, FlightMode.LANDED)))
+            landed = vehicle.mode() in (FlightMode.LANDED, FlightMode.DISARMED)
+            if agent.done:
+                break
+            if safe.safety_state in (SafetyState.LANDING, SafetyState.ABORTED, SafetyState.PILOT):
+                if aborted_at is None:
+                    aborted_at = t
+                if landed or safe.safety_state == SafetyState.PILOT:
+                    break
+                link_lost = mav and cfg.safety.link_timeout_s is not None and \
+                    vehicle.link_age() > 2 * cfg.safety.link_timeout_s
+                if link_lost or t - aborted_at > 120.0:
+                    log.error("%s: not landed %.0f s after the abort%s; exiting (the autopilot's own "
+                              "failsafes take over)", self.uav.name, t - aborted_at,
+                              " and the autopilot link is lost" if link_lost else "")
+                    break
+            if self.cams and all(c.ended for c in self.cams.values()):
+                log.info("%s: camera sources ended", self.uav.name)
+                break
+            if t - t_start > limit:
+                if ended_at is None:
+                    ended_at = t
+                    log.warning("%s: time limit %.0f s reached: landing", self.uav.name, limit)
+                    safe.abort(t, "time limit")
+                if landed or t - ended_at > 60.0:
+                    break
+            next_t += dt
+            wait = next_t - clock()
+            if wait > 0:
+                clock.sleep(wait)
+            else:
+                next_t = clock()
+
+    def _result(self, clock, wall: float, error: str | None) -> FlyResult:
+        a = self.agent
+        state = "" if a is None or a.state is None else a.state.value
+        if self.role == Role.GRABBER:
+            outcome = a.outcome.value if a is not None and a.outcome is not None else "none"
+            ok = a is not None and a.outcome == GrabberOutcome.CAPTURED and a.state == GrabberState.DONE
+        else:
+            outcome = "done" if a is not None and a.state == TrackerState.DONE else "not_done"
+            ok = a is not None and a.state == TrackerState.DONE
+        if self.dry_run:
+            ok = error is None
+            outcome = "dry_run"
+        bus = getattr(self, "bus", None)
+        comms = asdict(bus.stats) if bus is not None else {}
+        cmds: dict[str, int] = {}
+        v = getattr(self, "vehicle", None)
+        if isinstance(v, DryRunVehicle):
+            for c in v.commands:
+                cmds[c.kind] = cmds.get(c.kind, 0) + 1
+        elif v is not None and hasattr(v, "sent"):
+            cmds = dict(v.sent)
+        safe = getattr(self, "safe", None)
+        return FlyResult(self.uav.name, self.role.value, self.dry_run, ok and error is None, outcome, state,
+                         clock(), wall, list(a.log) if a is not None else [],
+                         list(safe.events) if safe is not None else [], comms, cmds,
+                         {n: c.n_frames for n, c in getattr(self, "cams", {}).items()}, error)

@@ -1,0 +1,100 @@
+"""The rendered camera: MuJoCo renders the UAV camera's image and the image pipeline (the ball
+detector, with the drone detector as a second stage) finds the ball in it.
+
+A frame that cannot be rendered or processed does not end a run: the camera delivers an
+observation with no detections (and no image when rendering failed), counts the failure by its
+kind and logs the first of each kind.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import Counter
+
+import cv2
+import numpy as np
+
+from aircatch.errors import AircatchError
+from aircatch.messages import CameraObservation
+from aircatch.perception.cascade import BallCascade
+from aircatch.world.cameras import CameraRig
+
+log = logging.getLogger(__name__)
+_DOWN_W = np.array([0.0, 0.0, -1.0])
+
+
+class RenderedBallCamera:
+    """A :class:`~aircatch.sensors.ball_camera.BallCamera` over rendered images.
+
+    Parameters
+    ----------
+    rig : the world's cameras.
+    name : the camera.
+    rate_hz : frame rate; frames are due at t = 0, 1/rate, 2/rate, ...
+    pipeline : the cascade that processes each frame (ball detector only if None).
+    keep_image : put the rendered image in the observation (for videos).
+
+    Attributes
+    ----------
+    n_frames : frames delivered.
+    failures : frames whose render or processing failed, by exception type.
+    last_error : message of the latest failure, or None.
+    """
+
+    def __init__(self, rig: CameraRig, name: str, rate_hz: float,
+                 pipeline: BallCascade | None = None, keep_image: bool = True) -> None:
+        if not rate_hz > 0:
+            raise ValueError(f"rate_hz must be positive, got {rate_hz}")
+        self.rig = rig
+        self.name = name
+        self.rate_hz = float(rate_hz)
+        self.pipeline = pipeline or BallCascade()
+        self.keep_image = keep_image
+        self.K = rig.intrinsics(name)  # an unknown camera fails here, not at the first frame
+        self._k_next = 0
+        self.n_frames = 0
+        self.failures: Counter[str] = Counter()
+        self.last_error: str | None = None
+
+    @property
+    def n_failures(self) -> int:
+        return sum(self.failures.values())
+
+    def observe(self, t: float) -> CameraObservation | None:
+        """The frame due at ``t`` (the world's current time), or None when none is due."""
+        if t + 1e-9 < self._k_next / self.rate_hz:
+            return None
+        self._k_next = int(math.floor(t * self.rate_hz + 1e-6)) + 1
+        return self.capture(t)
+
+    def capture(self, t: float) -> CameraObservation:
+        """Render and process a frame now, regardless of the frame rate."""
+        self.n_frames += 1
+        try:
+            frame = self.rig.render(self.name)
+        # The renderer raises MuJoCo's and OpenGL's own exception types, which no layer above
+        # the world can name; any of them costs this frame only.
+        except Exception as e:  # noqa: BLE001
+            R, p = self.rig.pose(self.name)
+            self._failed("render", e)
+            return CameraObservation(t=t, camera=self.name, detections=(), intrinsics=self.K,
+                                     R_WC=R, p_W=p)
+        image = frame.image if self.keep_image else None
+        try:
+            res = self.pipeline.process(frame.image, frame.intrinsics, t, frame.R_WC.T @ _DOWN_W)
+        except (AircatchError, cv2.error, ValueError, FloatingPointError) as e:
+            self._failed("pipeline", e)
+            return CameraObservation(t=t, camera=self.name, detections=(), intrinsics=frame.intrinsics,
+                                     R_WC=frame.R_WC, p_W=frame.p_W, image=image)
+        return CameraObservation(t=t, camera=self.name, detections=res.detections,
+                                 intrinsics=frame.intrinsics, R_WC=frame.R_WC, p_W=frame.p_W,
+                                 image=image, drone_boxes=res.drone_boxes)
+
+    def _failed(self, stage: str, e: Exception) -> None:
+        key = f"{stage}:{type(e).__name__}"
+        if key not in self.failures:
+            log.warning("camera %s: %s failed (%s: %s); the frame has no detections",
+                        self.name, stage, type(e).__name__, e)
+        self.failures[key] += 1
+        self.last_error = f"{key}: {e}"

@@ -1,0 +1,263 @@
+"""Settings of the MAVLink bridge, the arm servo, the grab switch, the safety layer, the network
+comms and the onboard runner (``aircatch fly --config FILE``).
+
+Kept out of the scenario models (:mod:`aircatch.config.models`): they describe one real vehicle's
+wiring and link, not the simulated world.  Strict like the scenario models: an unknown key or an
+impossible value fails at load with the field named.
+"""
+
+from __future__ import annotations
+
+import enum
+from pathlib import Path
+from typing import Annotated
+
+import yaml
+from pydantic import Field, ValidationError, model_validator
+
+from aircatch.config.models import StrictModel, Vec3
+from aircatch.errors import ScenarioError
+
+Pos = Annotated[float, Field(gt=0)]
+NonNeg = Annotated[float, Field(ge=0)]
+Pwm = Annotated[int, Field(ge=500, le=2500)]
+
+
+class MavlinkConfig(StrictModel):
+    """The link to the autopilot.
+
+    ``url`` is a pymavlink connection string: ``udpout:127.0.0.1:14550`` (we send first, the
+    autopilot or ``aircatch sitl`` answers), ``udpin:0.0.0.0:14550`` (we listen, e.g. for
+    MAVProxy's ``--out``), ``tcp:127.0.0.1:5760`` (ArduPilot SITL's first serial port), or a serial
+    device ``/dev/ttyAMA0`` with ``baud``.
+    """
+
+    url: str = "udpout:127.0.0.1:14550"
+    baud: Annotated[int, Field(gt=0)] = 921600
+    # Our own ids on the link: a companion computer (MAV_COMP_ID_ONBOARD_COMPUTER = 191).  The
+    # system id must differ from the autopilot's; set the autopilot's SYSID_MYGCS to it if its
+    # GCS failsafe should watch this computer's heartbeat.
+    source_system: Annotated[int, Field(ge=1, le=255)] = 245
+    source_component: Annotated[int, Field(ge=0, le=255)] = 191
+    # The autopilot to talk to; None takes the first autopilot heartbeat heard.
+    target_system: Annotated[int, Field(ge=1, le=255)] | None = None
+    target_component: Annotated[int, Field(ge=0, le=255)] = 1
+    heartbeat_timeout_s: Pos = 10.0
+    # A COMMAND_LONG is re-sent this often (with confirmation + 1) until acknowledged.
+    command_timeout_s: Pos = 1.5
+    command_retries: Annotated[int, Field(ge=0, le=10)] = 3
+    # Telemetry requested with MAV_CMD_SET_MESSAGE_INTERVAL (Hz).  ArduPilot's SRx_* defaults
+    # are far slower (1-4 Hz) than the guidance needs.
+    message_rates_hz: dict[str, Pos] = Field(default_factory=lambda: {
+        "LOCAL_POSITION_NED": 30.0, "ATTITUDE": 30.0, "DISTANCE_SENSOR": 20.0,
+        "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "GLOBAL_POSITION_INT": 5.0})
+    # Velocity set-points are re-sent at this rate while fresh (the guidance rate).
+    stream_rate_hz: Pos = 20.0
+    # No new velocity command from the onboard stack for this long: send a zero-velocity stop
+    # (ArduPilot itself only stops after 3 s, its GUIDED set-point time-out).
+    watchdog_timeout_s: Pos = 0.5
+    # The take-off is over when the altitude is within this of the target (m).
+    takeoff_tolerance_m: Pos = 0.2
+    # Telemetry older than this counts as lost (lidar, position) (s).
+    telemetry_timeout_s: Pos = 1.0
+    # Where the EKF origin (LOCAL_POSITION_NED's zero) is in the mission's world frame (m, ENU).
+    # None: the UAV's start position in the scenario (ArduPilot sets its EKF origin where it
+    # first gets a position, i.e. where it was switched on).
+    local_origin_W_m: Vec3 | None = None
+
+
+class ArmServoConfig(StrictModel):
+    """The manipulator's rack driven by a servo output with MAV_CMD_DO_SET_SERVO.  The output's
+    SERVOn_FUNCTION must be 0 (Disabled) or 1 (RCPassThru) for ArduPilot to accept the command."""
+
+    channel: Annotated[int, Field(ge=1, le=32)] = 9
+    pwm_retracted: Pwm = 1100
+    pwm_extended: Pwm = 1900
+    # Arm stroke (m) that pwm_extended gives; None: the scenario's manipulator.stroke_m.
+    stroke_m: Pos | None = None
+    # The PWM is re-sent at least this often while unchanged (s): a lost command is repaired.
+    refresh_s: Pos = 2.0
+
+
+class GrabSource(str, enum.Enum):
+    """Where the basket's proximity switch is read from.
+
+    * ``button``: wired to an autopilot GPIO configured as an ArduPilot button (BTN_ENABLE = 1,
+      BTN_PIN1 = the pin); ArduPilot sends BUTTON_CHANGE (MAVLink 2) with the pins' state bitmap
+      when it changes and once a second for BTN_REPORT_SEND s after.  No scripting needed.
+    * ``named_value``: a NAMED_VALUE_INT or NAMED_VALUE_FLOAT with the configured name, e.g. sent
+      by a Lua script reading the pin (``gcs:send_named_float('GRAB', gpio:read(pin) and 1 or 0)``).
+    * ``rc_channel``: an RC input channel (RC_CHANNELS) above a PWM threshold (a switch on an RC
+      input, or a bench stand-in).
+    """
+
+    BUTTON = "button"
+    NAMED_VALUE = "named_value"
+    RC_CHANNEL = "rc_channel"
+
+
+class GrabSwitchConfig(StrictModel):
+    source: GrabSource = GrabSource.BUTTON
+    # BTN_PINn index (1-4) for ``button``.
+    button: Annotated[int, Field(ge=1, le=8)] = 1
+    # The switch pulls the pin low when closed (ArduPilot enables the pull-up): invert.
+    invert: bool = False
+    name: Annotated[str, Field(min_length=1, max_length=10)] = "GRAB"
+    rc_channel: Annotated[int, Field(ge=1, le=18)] = 8
+    rc_threshold_pwm: Pwm = 1700
+    # Streaming sources (named_value, rc_channel) older than this read as open (s).  BUTTON_CHANGE
+    # is only sent after a change, so the button keeps its last state.
+    stale_s: Pos = 2.0
+
+
+class SafetyConfig(StrictModel):
+    """Limits clamped on every command and the failsafes (see :mod:`aircatch.vehicle.safety`)."""
+
+    # Geofence box in the world frame (m, ENU), None: the scenario's arena less the margin.
+    fence_min_m: Vec3 | None = None
+    fence_max_m: Vec3 | None = None
+    fence_margin_m: NonNeg = 2.0
+    # Time ahead (s) at which the predicted position must stay in the fence.
+    fence_lookahead_s: Pos = 1.0
+    min_altitude_m: NonNeg = 1.5
+    max_altitude_m: Pos = 18.0
+    max_speed_xy_mps: Pos = 5.0
+    max_speed_z_mps: Pos = 2.0
+    max_yaw_rate_deg_s: Pos = 60.0
+    # Closest the UAV may come to the target drone, surface to surface (m), and the radii that
+    # turn centre distances into surface distances (m).
+    min_target_clearance_m: NonNeg = 0.4
+    own_radius_m: NonNeg = 0.36
+    target_radius_m: NonNeg = 0.28
+    # Failsafes: no camera frame, no message from the other UAVs, no autopilot heartbeat for this
+    # long (s; None disables one) -> stop and hold; still lost after land_after_s -> land.
+    camera_timeout_s: Pos | None = 1.0
+    comms_timeout_s: Pos | None = 5.0
+    link_timeout_s: Pos | None = 3.0
+    land_after_s: Pos = 10.0
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "SafetyConfig":
+        if self.min_altitude_m >= self.max_altitude_m:
+            raise ValueError(f"min_altitude_m ({self.min_altitude_m}) must be below max_altitude_m "
+                             f"({self.max_altitude_m})")
+        if (self.fence_min_m is None) != (self.fence_max_m is None):
+            raise ValueError("fence_min_m and fence_max_m must be given together")
+        if self.fence_min_m is not None and any(a >= b for a, b in zip(self.fence_min_m, self.fence_max_m)):
+            raise ValueError(f"fence_min_m {self.fence_min_m} must be below fence_max_m {self.fence_max_m}")
+        return self
+
+
+class NetCommsConfig(StrictModel):
+    """UDP comms between our UAVs (:mod:`aircatch.mission.udp_comms`)."""
+
+    bind: str = "127.0.0.1:15700"
+    peers: tuple[str, ...] = ()
+    # Shared secret for HMAC-SHA256 (at least 16 characters), or a file holding it.
+    key: str | None = None
+    key_file: str | None = None
+    # Reports whose send time stamp is further than this from our clock are rejected (s); the
+    # UAVs' clocks must agree to better than this (GPS time, chrony).
+    max_age_s: Pos = 2.0
+    max_rate_hz: Pos = 20.0
+
+    @model_validator(mode="after")
+    def _key(self) -> "NetCommsConfig":
+        if self.key is not None and self.key_file is not None:
+            raise ValueError("give key or key_file, not both")
+        if self.key is not None and len(self.key) < 16:
+            raise ValueError("key must be at least 16 characters")
+        return self
+
+    def secret(self) -> bytes:
+        """The shared key as bytes."""
+        if self.key_file is not None:
+            try:
+                k = Path(self.key_file).read_bytes().strip()
+            except OSError as e:
+                raise ScenarioError(f"comms.key_file: cannot read {self.key_file}: {e}") from None
+            if len(k) < 16:
+                raise ScenarioError(f"comms.key_file: {self.key_file} holds fewer than 16 bytes")
+            return k
+        if self.key is None:
+            raise ScenarioError("comms.key (or comms.key_file) is required to fly with other UAVs")
+        return self.key.encode()
+
+
+class CalibrationConfig(StrictModel):
+    """A real camera's intrinsics (px) and OpenCV distortion (k1, k2, p1, p2, k3).  Default: the
+    Logitech C920 at 640x480 (DESIGN.md, a published calibration)."""
+
+    width: Annotated[int, Field(gt=0)] = 640
+    height: Annotated[int, Field(gt=0)] = 480
+    fx: Pos = 622.0
+    fy: Pos = 622.0
+    cx: float = 319.8
+    cy: float = 241.3
+    distortion: tuple[float, float, float, float, float] = (0.121, -0.262, 0.0, 0.0, 0.103)
+
+
+class CameraSourceConfig(StrictModel):
+    """One onboard camera: its source (a V4L2 device, a video file, or ``sitl:HOST:PORT``) and,
+    for a real lens, its calibration (None: the scenario camera's ideal pinhole)."""
+
+    source: str | None = None
+    calibration: CalibrationConfig | None = None
+
+
+class DryRunConfig(StrictModel):
+    """Pose of the stationary dry-run vehicle (world frame, m and deg)."""
+
+    position_m: Vec3 | None = None
+    yaw_deg: float = 0.0
+
+
+class FlyConfig(StrictModel):
+    """``aircatch fly --config FILE``: which UAV of which scenario this computer flies, and how it
+    is wired."""
+
+    scenario: str = "collaborative"
+    # The scenario UAV this computer is; None: the first UAV with the role given on the command line.
+    uav: str | None = None
+    mavlink: MavlinkConfig = MavlinkConfig()
+    arm_servo: ArmServoConfig = ArmServoConfig()
+    grab_switch: GrabSwitchConfig = GrabSwitchConfig()
+    safety: SafetyConfig = SafetyConfig()
+    comms: NetCommsConfig = NetCommsConfig()
+    cameras: dict[str, CameraSourceConfig] = Field(default_factory=dict)
+    # The loop that polls the cameras and runs the agent (Hz); guidance runs at the scenario's
+    # guidance_rate_hz inside it.
+    loop_rate_hz: Pos = 50.0
+    # Give up after this long (s); None: the scenario's duration plus a minute.
+    max_duration_s: Pos | None = None
+    # Mission clock = wall clock x time_scale; set it to the sitl's --speedup.
+    time_scale: Pos = 1.0
+    # Use the drone detector as the ball detector's second stage.
+    drone_detector: bool = True
+    # Where the grabber looks first (m, world) before any report; None: the target pattern's
+    # centre less the rod.
+    initial_guess_m: Vec3 | None = None
+    # Abort (SIGINT, SIGTERM, an operator abort message): land, or return to launch.
+    abort_action: Annotated[str, Field(pattern="^(land|rtl)$")] = "land"
+    dry_run: DryRunConfig = DryRunConfig()
+
+
+def load_fly_config(path: str | Path | None) -> FlyConfig:
+    """Load and validate a fly config file (YAML); None gives the defaults."""
+    if path is None:
+        return FlyConfig()
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text()) or {}
+    except OSError as e:
+        raise ScenarioError(f"cannot read fly config {p}: {e}") from None
+    except yaml.YAMLError as e:
+        raise ScenarioError(f"{p}: not valid YAML: {e}") from None
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{p}: a fly config must be a mapping of keys")
+    try:
+        return FlyConfig.model_validate(data)
+    except ValidationError as e:
+        msgs = "; ".join(f"field {'.'.join(str(x) for x in err['loc']) or '(config)'}: {err['msg']}"
+                         for err in e.errors())
+        raise ScenarioError(f"{p}: {msgs}") from None
