@@ -167,5 +167,7 @@ def test_closed_switch_confirms_the_grab_and_reports_it(make_scenario):
     got = bus.receive(t + 1.0, "tracker")
     assert any(isinstance(m, GrabReport) and m.grabbed for m in got)
     # Egress brakes gently: forward speed commands never increase.
-    fwd = [c.v_B[0] for c in veh.commands[-20:]]
+    t = _run(agent, veh, t, t + 2.0)
+    fwd = [c.v_B[0] for c in veh.commands if c.t >= agent.capture_t]
+    assert len(fwd) > 10
     assert all(b <= a + 1e-9 for a, b in zip(fwd, fwd[1:]))

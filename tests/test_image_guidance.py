@@ -58,21 +58,30 @@ def test_commands_saturate_at_their_limits():
 
 
 def test_body_camera_level_vehicle_maps_axes_directly():
-    cmd = camera_to_heading_frame(CameraCommand(0.2, 0.5, 1.5), R_BC_FORWARD, np.eye(3), t=1.0)
+    cmd = camera_to_heading_frame(CameraCommand(0.2, 0.5, 1.5), R_BC_FORWARD, 0.0, t=1.0)
     assert np.allclose(cmd.v_B, [1.5, 0.0, 0.5]) and cmd.yaw_rate == 0.2
 
 
 def test_heading_frame_ignores_yaw_but_keeps_camera_pitch():
-    # A camera pitched up 12 degrees (the basket's tilt): forward along the optical axis climbs.
+    # A camera pitched up 12 degrees (the basket's tilt) on a vehicle heading 1.3 rad: forward
+    # along the optical axis climbs, and stays forward in the heading frame.
     tilt = math.radians(12.0)
-    R_BC = euler_to_matrix(0.0, -tilt, 0.0) @ R_BC_FORWARD
     R_WB = euler_to_matrix(0.0, 0.0, 1.3)
-    cmd = camera_to_heading_frame(CameraCommand(0.0, 0.0, 2.0), R_BC, R_WB, t=0.0)
+    R_WC = R_WB @ euler_to_matrix(0.0, -tilt, 0.0) @ R_BC_FORWARD
+    cmd = camera_to_heading_frame(CameraCommand(0.0, 0.0, 2.0), R_WC, 1.3, t=0.0)
     assert np.allclose(cmd.v_B, [2.0 * math.cos(tilt), 0.0, 2.0 * math.sin(tilt)])
     # The vehicle's own pitch (nose down while accelerating) is taken out the same way.
-    R_WB = euler_to_matrix(0.0, math.radians(10.0), 0.0)
-    cmd = camera_to_heading_frame(CameraCommand(0.0, 0.0, 1.0), R_BC_FORWARD, R_WB, t=0.0)
+    R_WC = euler_to_matrix(0.0, math.radians(10.0), 0.0) @ R_BC_FORWARD
+    cmd = camera_to_heading_frame(CameraCommand(0.0, 0.0, 1.0), R_WC, 0.0, t=0.0)
     assert cmd.v_B[2] == pytest.approx(-math.sin(math.radians(10.0)))
+
+
+def test_level_virtual_camera_removes_pitch_and_roll_keeps_heading():
+    from aircatch.geometry.rotations import level_rotation
+
+    R_WC = euler_to_matrix(0.2, -0.3, 0.7) @ R_BC_FORWARD
+    R_WV = level_rotation(R_WC)
+    assert np.allclose(R_WV, euler_to_matrix(0.0, 0.0, 0.7) @ R_BC_FORWARD, atol=1e-9)
 
 
 def test_non_finite_track_is_refused():

@@ -1,0 +1,113 @@
+"""A scripted autopilot on loopback UDP for the bridge's tests: answers heartbeats and commands,
+streams the telemetry it is given, and records everything the bridge sends (decoded by pymavlink)."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+from aircatch.vehicle import mavlink_messages as mm
+
+mav = mm.mav
+
+
+class FakeAutopilot:
+    def __init__(self, sysid: int = 1, results: dict[int, int] | None = None, hb_hz: float = 10.0,
+                 ack: bool = True) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.01)
+        self.port = self.sock.getsockname()[1]
+        self.mav = mm.parser(sysid, 1)
+        self.rx = mm.parser(255, 0)
+        self.results = results or {}
+        self.ack = ack
+        self.hb_hz = hb_hz
+        self.custom_mode = 0
+        self.armed = False
+        self.client = None
+        self.received: list[tuple[float, object]] = []
+        self.stream: list = []  # callables returning a message, sent at hb_hz
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._th = threading.Thread(target=self._run, daemon=True)
+        self._th.start()
+
+    @property
+    def url(self) -> str:
+        return f"udpout:127.0.0.1:{self.port}"
+
+    def send(self, msg) -> None:
+        if self.client is not None:
+            self.sock.sendto(msg.pack(self.mav), self.client)
+
+    def heartbeat(self):
+        base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+        return mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
+                                             self.custom_mode, mav.MAV_STATE_STANDBY, 3)
+
+    def _run(self) -> None:
+        next_hb = 0.0
+        while not self._stop.is_set():
+            try:
+                data, addr = self.sock.recvfrom(4096)
+                self.client = addr
+                for m in self.rx.parse_buffer(data) or []:
+                    with self._lock:
+                        self.received.append((time.monotonic(), m))
+                    self._handle(m)
+            except socket.timeout:
+                pass
+            now = time.monotonic()
+            if now >= next_hb and self.client is not None:
+                next_hb = now + 1.0 / self.hb_hz
+                self.send(self.heartbeat())
+                for f in self.stream:
+                    self.send(f())
+
+    def _handle(self, m) -> None:
+        if m.get_type() != "COMMAND_LONG" or not self.ack:
+            return
+        res = self.results.get(m.command, mav.MAV_RESULT_ACCEPTED)
+        if res == mav.MAV_RESULT_ACCEPTED:
+            if m.command == mav.MAV_CMD_DO_SET_MODE:
+                self.custom_mode = int(m.param2)
+            elif m.command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
+                self.armed = m.param1 > 0.5
+        self.send(mav.MAVLink_command_ack_message(m.command, res, 0, 0, m.get_srcSystem(), m.get_srcComponent()))
+
+    def messages(self, typ: str) -> list:
+        with self._lock:
+            return [m for _, m in self.received if m.get_type() == typ]
+
+    def timed(self, typ: str) -> list[tuple[float, object]]:
+        with self._lock:
+            return [(t, m) for t, m in self.received if m.get_type() == typ]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._th.join(timeout=1.0)
+        self.sock.close()
+
+
+def free_base_port(n: int = 1, lo: int = 20000, hi: int = 60000) -> int:
+    """A port p with p .. p+n-1 (and p+100 .. p+100+n-1, the camera feeds) free on loopback."""
+    import random
+
+    rng = random.Random()
+    for _ in range(200):
+        p = rng.randrange(lo, hi - 200)
+        socks = []
+        try:
+            for q in list(range(p, p + n)) + list(range(p + 100, p + 100 + n)):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", q))
+            return p
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free ports")

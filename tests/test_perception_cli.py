@@ -1,0 +1,90 @@
+"""The perception commands' happy paths on small sets made here, and their errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from aircatch.cli import main
+from aircatch.perception.ball_eval import evaluate_ball
+from aircatch.perception.yolo_dataset import read_yolo_folder
+from aircatch.sensors.camera_model import load_camera_model_params
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sets") / "decoys"
+    assert main(["dataset", "render", "decoys", "--frames", "12", "--out", str(out), "--seed", "3",
+                 "--json"]) == 0
+    return out
+
+
+def test_dataset_render_writes_a_labelled_yolo_set(dataset, capsys):
+    folder = read_yolo_folder(dataset)
+    assert len(folder.samples) == 12 and folder.n_missing_labels == 0
+    assert (dataset / "README.txt").read_text().count("distance_m") >= 2
+    meta = json.loads((dataset / "dataset.json").read_text())
+    assert meta["intrinsics"]["width"] == 640 and meta["ball_diameter_m"] == 0.18
+    lines = [ln.split() for f in sorted((dataset / "labels").glob("*.txt")) for ln in f.read_text().splitlines()]
+    balls = [ln for ln in lines if ln[0] == "1"]
+    drones = [ln for ln in lines if ln[0] == "0"]
+    assert balls and drones and all(len(ln) == 5 for ln in drones)
+    for ln in balls:
+        assert len(ln) == 8
+        cx, cy, w, h, dist, vis, d_px = (float(x) for x in ln[1:])
+        assert 0 <= cx <= 1 and 0 < w <= 1 and 2.0 <= dist <= 45.0 and 0 < vis <= 1
+        # The whole circle's diameter is at least the clipped box's size, and f D / r on the
+        # optical axis, up to a quarter more towards the corners.
+        assert d_px >= w * 640 - 1e-3 and 0.99 <= d_px / (605 * 0.18 / dist) <= 1.25
+    # The same folder again is refused with one line.
+    assert main(["dataset", "render", "decoys", "--frames", "2", "--out", str(dataset)]) == 2
+    assert "already holds" in capsys.readouterr().err
+
+
+def test_eval_ball_and_drone_report_their_figures(dataset, capsys):
+    assert main(["eval", "ball", "--data", str(dataset), "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    for key in ("precision", "recall", "ap50", "median_centre_error_px", "range_error_median_near",
+                "recall_min_size", "false_positive_frame_rate", "n_decoy_detections"):
+        assert key in r
+    assert r["n_images"] == 12 and r["recall"] > 0.5 and r["median_centre_error_px"] < 1.0
+    assert main(["eval", "drone", "--data", str(dataset), "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["n_images"] == 12 and r["n_gt"] > 0 and "ap50" in r
+    assert main(["eval", "ball", "--data", str(dataset)]) == 0
+    assert "median range error" in capsys.readouterr().out
+
+
+def test_eval_skips_corrupt_images_and_refuses_a_missing_folder(dataset, tmp_path, capsys):
+    bad = tmp_path / "bad"
+    (bad / "images").mkdir(parents=True)
+    (bad / "labels").mkdir()
+    for f in sorted((dataset / "images").glob("*.png"))[:3]:
+        (bad / "images" / f.name).write_bytes(f.read_bytes())
+        (bad / "labels" / f.with_suffix(".txt").name).write_text(
+            (dataset / "labels" / f.with_suffix(".txt").name).read_text())
+    (bad / "images" / "broken.png").write_bytes(b"\x89PNG not really")
+    r = evaluate_ball(bad)
+    assert r["n_corrupt_images"] == 1 and r["n_images"] == 3
+    assert main(["eval", "ball", "--data", str(tmp_path / "nowhere")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_fit_camera_model_writes_a_loadable_file(tmp_path, capsys):
+    out = tmp_path / "cm.json"
+    assert main(["fit", "camera-model", "--frames", "25", "--out", str(out), "--seed", "7"]) == 0
+    assert "written to" in capsys.readouterr().out
+    p = load_camera_model_params(out)
+    assert p.fit["n_frames"] == 25 and p.fit["seed"] == 7
+    assert all(0.0 <= x <= 1.0 for x in p.full.miss_prob)
+    assert main(["fit", "camera-model", "--frames", "0", "--out", str(out)]) == 2
+
+
+def test_bench_perception_reports_both_detectors(capsys):
+    assert main(["bench", "perception", "--frames", "30", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["ball"]["n_frames"] == 30 and r["ball"]["fps"] > 0
+    assert r["drone"]["fps"] > 0 and r["drone"]["threads"] == 1
+    assert np.isfinite(r["ball"]["centre_error_px_median"])

@@ -1,0 +1,191 @@
+"""`aircatch sitl`: the simulated UAVs answer ArduCopter's protocol.  First with raw MAVLink
+written from ArduPilot's documentation (as MAVProxy would send it), so the endpoint is checked
+independently of the bridge; then flown by the bridge itself."""
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+from mavlink_fakes import free_base_port
+from pymavlink import mavutil
+
+from aircatch.experiments.sitl import SitlOptions, SitlServer
+from aircatch.messages import BodyVelocityCommand, PositionCommand
+from aircatch.vehicle import mavlink_messages as mm
+from aircatch.vehicle.clock import ScaledClock
+from aircatch.vehicle.interface import FlightMode
+from aircatch.vehicle.mavlink_config import GrabSwitchConfig, MavlinkConfig
+from aircatch.vehicle.mavlink_vehicle import MavlinkVehicle
+
+mav = mm.mav
+SPEEDUP = 4.0
+
+
+@pytest.fixture
+def sitl(make_scenario):
+    port = free_base_port(1)
+    srv = SitlServer(make_scenario(), SitlOptions(base_port=port, camera_mode="none", speedup=SPEEDUP))
+    th = threading.Thread(target=srv.run, args=(300.0,), daemon=True)
+    th.start()
+    yield srv, port
+    srv.stopped = True
+    th.join(timeout=5)
+    srv.close()
+
+
+def _sim_wait(srv, pred, sim_s, what=""):
+    """Wait until pred() or sim_s of simulated time have passed (bounded in wall time too)."""
+    t_end = srv.sim.t + sim_s
+    wall_end = time.monotonic() + sim_s / SPEEDUP * 3 + 5
+    while srv.sim.t < t_end and time.monotonic() < wall_end:
+        if pred():
+            return True
+        time.sleep(0.02)
+    ok = pred()
+    assert ok or not what, f"timed out waiting for {what}"
+    return ok
+
+
+def _recv(conn, typ, timeout=3.0, cond=lambda m: True):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        m = conn.recv_match(type=typ, blocking=True, timeout=0.1)
+        if m is not None and cond(m):
+            return m
+    raise AssertionError(f"no {typ} in {timeout} s")
+
+
+def _latest(conn, typ, timeout=3.0):
+    """The newest message of a type: drain what is queued, then wait for a fresh one."""
+    while conn.recv_match(blocking=False) is not None:
+        pass
+    return _recv(conn, typ, timeout)
+
+
+def _ack(conn, command):
+    return _recv(conn, "COMMAND_ACK", cond=lambda m: m.command == command).result
+
+
+@pytest.mark.slow
+def test_endpoint_answers_documented_arducopter_messages(sitl):
+    srv, port = sitl
+    veh = srv.sim.vehicles["grabber"]
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, dialect="ardupilotmega")
+    try:
+        conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        hb = _recv(conn, "HEARTBEAT")
+        assert (hb.type, hb.autopilot, hb.custom_mode) == (mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, 0)
+        assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1
+        assert not hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED
+        # Arming outside GUIDED is refused, as a GCS would see it.
+        conn.mav.command_long_send(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        assert _ack(conn, mav.MAV_CMD_COMPONENT_ARM_DISARM) == mav.MAV_RESULT_DENIED
+        # SET_MODE as MAVProxy's "mode GUIDED" sends it.
+        conn.mav.set_mode_send(1, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4)
+        assert _ack(conn, mav.MAV_CMD_DO_SET_MODE) == mav.MAV_RESULT_ACCEPTED
+        _recv(conn, "HEARTBEAT", cond=lambda m: m.custom_mode == 4 and m.base_mode & mav.MAV_MODE_FLAG_GUIDED_ENABLED)
+        conn.mav.command_long_send(1, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 32, 20000, 0, 0, 0, 0, 0)
+        assert _ack(conn, mav.MAV_CMD_SET_MESSAGE_INTERVAL) == mav.MAV_RESULT_ACCEPTED
+        conn.mav.command_long_send(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        assert _ack(conn, mav.MAV_CMD_COMPONENT_ARM_DISARM) == mav.MAV_RESULT_ACCEPTED
+        _recv(conn, "HEARTBEAT", cond=lambda m: m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+        conn.mav.command_long_send(1, 1, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 3.0)
+        assert _ack(conn, mav.MAV_CMD_NAV_TAKEOFF) == mav.MAV_RESULT_ACCEPTED
+        _sim_wait(srv, lambda: veh.mode() == FlightMode.HOLD, 10.0, "take-off")
+        lp = _latest(conn, "LOCAL_POSITION_NED")
+        # 3 m up is z = -3 in NED from the EKF origin, the ground point under the start
+        # (the body's origin sits a gear height above it).
+        assert lp.z == pytest.approx(-veh.state().p_W[2], abs=0.05)
+        assert veh.state().p_W[2] == pytest.approx(3.0 + 0.39, abs=0.2)
+        # "fly forward at 1m/s": frame 9, mask 3527; the UAV faces east (ENU yaw 0).
+        p0 = veh.state().p_W
+        conn.mav.set_position_target_local_ned_send(0, 1, 1, 9, 3527, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0)
+        _sim_wait(srv, lambda: False, 2.5)
+        d = veh.state().p_W - p0
+        assert d[0] > 1.0 and abs(d[1]) < 0.3 * d[0]
+        # ArduCopter stops after 3 s without a new set-point.
+        _sim_wait(srv, lambda: False, 3.5)
+        assert np.linalg.norm(veh.state().v_W) < 0.3
+        # "rotate clock-wise at 10deg/sec": frame 1, mask 1479, yaw_rate +0.174.
+        y0, t0 = _latest(conn, "ATTITUDE").yaw, srv.sim.t
+        for _ in range(8):
+            conn.mav.set_position_target_local_ned_send(0, 1, 1, 1, 1479, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0.174)
+            _sim_wait(srv, lambda: False, 0.25)
+        y1 = _latest(conn, "ATTITUDE").yaw
+        dy = math.remainder(y1 - y0, 2 * math.pi)
+        assert 0.1 < dy < 0.174 * (srv.sim.t - t0 + 0.5) * 1.2  # clockwise: NED yaw grows
+        assert veh.state().yaw < -0.1  # ENU yaw falls
+        # Position target "fly 3 m forward of the current position", frame 9, mask 3576.
+        p0 = veh.state().p_W
+        conn.mav.set_position_target_local_ned_send(0, 1, 1, 9, 3576, 3, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+        _sim_wait(srv, lambda: False, 5.0)
+        fwd = np.array([math.cos(veh.state().yaw), math.sin(veh.state().yaw)])
+        assert (veh.state().p_W - p0)[:2] @ fwd == pytest.approx(3.0, abs=0.4)
+        # The arm's servo (channel 9): 1900 us is the full stroke.
+        conn.mav.command_long_send(1, 1, mav.MAV_CMD_DO_SET_SERVO, 0, 9, 1900, 0, 0, 0, 0, 0)
+        assert _ack(conn, mav.MAV_CMD_DO_SET_SERVO) == mav.MAV_RESULT_ACCEPTED
+        _sim_wait(srv, lambda: srv.sim.world.arm_extension("grabber") > 0.4, 4.0, "arm out")
+        conn.mav.command_long_send(1, 1, 12345, 0, 0, 0, 0, 0, 0, 0, 0)
+        assert _ack(conn, 12345) == mav.MAV_RESULT_UNSUPPORTED
+        # LAND: descends, disarms on the ground.
+        conn.mav.command_long_send(1, 1, mav.MAV_CMD_DO_SET_MODE, 0, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 9,
+                                   0, 0, 0, 0, 0)
+        assert _ack(conn, mav.MAV_CMD_DO_SET_MODE) == mav.MAV_RESULT_ACCEPTED
+        _sim_wait(srv, lambda: veh.mode() == FlightMode.LANDED, 15.0, "landing")
+        _recv(conn, "HEARTBEAT", cond=lambda m: not m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED and m.custom_mode == 9)
+        texts = []
+        while (m := conn.recv_match(type="STATUSTEXT", blocking=False)) is not None:
+            texts.append(m.text)
+        _recv(conn, "DISTANCE_SENSOR")
+        _recv(conn, "SYS_STATUS")
+        _recv(conn, "GLOBAL_POSITION_INT")
+    finally:
+        conn.close()
+
+
+@pytest.mark.slow
+def test_bridge_flies_the_simulated_vehicle(sitl):
+    srv, port = sitl
+    veh = srv.sim.vehicles["grabber"]
+    cfg = MavlinkConfig(url=f"udpout:127.0.0.1:{port}", heartbeat_timeout_s=5.0)
+    v = MavlinkVehicle("grabber", cfg, origin_W=veh.cfg.start_m, clock=ScaledClock(SPEEDUP),
+                       arm=srv.opts.arm_servo, stroke_m=veh.cfg.manipulator.stroke_m,
+                       grab=GrabSwitchConfig())
+    with v:
+        v.connect()
+        assert _sim_wait(srv, v.has_state, 5.0, "telemetry")
+        v.arm_and_takeoff(4.0)
+        assert v.mode() == FlightMode.TAKEOFF
+        _sim_wait(srv, lambda: v.mode() == FlightMode.HOLD, 12.0, "take-off complete")
+        assert v.state().p_W[2] == pytest.approx(veh.state().p_W[2], abs=0.05)
+        assert v.lidar_altitude() == pytest.approx(veh.state().p_W[2], abs=0.6)
+        # Forward and left with a counter-clockwise turn, as the guidance commands it.
+        p0, y0, t0 = v.state().p_W, v.state().yaw, srv.sim.t
+        for _ in range(40):  # about 2 s at 20 Hz
+            v.send_body_velocity(BodyVelocityCommand(v.clock(), np.array([1.0, 0.6, 0.0]), math.radians(15)))
+            _sim_wait(srv, lambda: False, 0.05)
+        d = v.state().p_W - p0
+        assert d[0] > 0.6 and d[1] > 0.3  # facing east: forward is +x, left is +y
+        assert 0.2 < v.state().yaw - y0 < math.radians(15) * (srv.sim.t - t0) * 1.1  # counter-clockwise
+        assert v.mode() == FlightMode.GUIDED_VELOCITY
+        # The world state the bridge reports is the simulator's own (ENU, origin-shifted).
+        assert np.allclose(v.state().p_W, veh.state().p_W, atol=0.15)
+        # Position target in the world frame.
+        goal = veh.state().p_W + np.array([-2.0, 1.0, 1.0])
+        v.send_position(PositionCommand(v.clock(), goal, 0.0))
+        _sim_wait(srv, lambda: np.linalg.norm(veh.state().p_W - goal) < 0.3, 10.0, "position reached")
+        assert v.mode() == FlightMode.GUIDED_POSITION
+        assert abs(veh.state().yaw) < 0.1
+        # Arm and grab switch.
+        v.set_arm_extension(veh.cfg.manipulator.stroke_m)
+        _sim_wait(srv, lambda: srv.sim.world.arm_extension("grabber") > 0.4, 4.0, "arm out")
+        srv.sim.world.grab_switch = lambda name: True  # as if the ball lay in the basket
+        _sim_wait(srv, v.grab_switch, 2.0, "grab switch over BUTTON_CHANGE")
+        # RTL: back over the start point, then down.
+        v.rtl()
+        start = np.array(veh.cfg.start_m)
+        _sim_wait(srv, lambda: v.mode() == FlightMode.LANDED, 40.0, "RTL and landing")
+        assert np.linalg.norm(veh.state().p_W[:2] - start[:2]) < 1.0
+        assert v.error is None and v.watchdog_trips <= 1
