@@ -137,7 +137,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def _cmd_dataset(args: argparse.Namespace) -> int:
     from aircatch.config import load_scenario
-    from aircatch.experiments.dataset import render_dataset
+    from aircatch.experiments.dataset import DATASET_VIEWS, POST_VIEWS, render_dataset
     from aircatch.experiments.synthetic import AugmentSettings
 
     sc = load_scenario(args.scenario)
@@ -146,8 +146,11 @@ def _cmd_dataset(args: argparse.Namespace) -> int:
            + (f" --format {args.format}" if args.format != "png" else ""))
     if args.no_augment:
         cmd += " --no-augment"
+    if args.views != "around":
+        cmd += f" --views {args.views}"
     r = render_dataset(sc, args.frames, args.out, seed=args.seed, camera=args.camera,
                        image_format=args.format, progress=not args.json, command=cmd,
+                       settings=POST_VIEWS if args.views == "post" else DATASET_VIEWS,
                        augment=None if args.no_augment else AugmentSettings())
     if args.json:
         print(json.dumps(r.__dict__, indent=2))
@@ -348,6 +351,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--camera", default=None, help="UAV camera to render (default: the first)")
     s.add_argument("--format", choices=["png", "jpg"], default="png")
+    s.add_argument("--views", choices=["around", "post"], default="around",
+                   help="around: camera 2-40 m from the ball or drone, any bearing (default); "
+                        "post: from near the camera UAV's start at its hold altitude, facing the target")
     s.add_argument("--no-augment", action="store_true",
                    help="frames as rendered (no blur or noise), as the rendered camera sees them")
     s.add_argument("--json", action="store_true")

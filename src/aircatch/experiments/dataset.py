@@ -24,6 +24,8 @@ from aircatch.perception.yolo_dataset import DatasetError
 
 DRONE_CLASS, BALL_CLASS, DECOY_CLASS = 0, 1, 2
 DATASET_VIEWS = ViewSettings(distance_m=(2.0, 40.0))
+#: The scene from the camera UAV's post (see ViewSettings.mode).
+POST_VIEWS = ViewSettings(mode="post")
 
 README = """\
 aircatch synthetic detection set

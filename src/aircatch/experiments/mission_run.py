@@ -43,6 +43,8 @@ class Cause(enum.Enum):
     DROPPED = "dropped_after_grab"
     COLLISION = "collision"
     TIMEOUT = "time_out"
+    # The run itself failed (physics diverged, a broken part): a clear outcome, not a crash.
+    ERROR = "error"
 
 
 @dataclass
@@ -62,6 +64,7 @@ class MissionResult:
     events: list[Event]
     mission_log: dict[str, list[tuple[float, str]]]
     comms: dict[str, int]
+    error: str | None = None
     samples: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     def to_dict(self) -> dict:
@@ -144,10 +147,12 @@ class MissionRun:
         if self.grabber.done or self.collided() or t >= self.scenario.sim.duration_s:
             self.finished = True
 
-    def result(self, wall_s: float) -> MissionResult:
+    def result(self, wall_s: float, error: str | None = None) -> MissionResult:
         w, g = self.sim.world, self.grabber
         in_basket = (not w.ball_attached) and w.grab_switch(g.name)
-        if self.collided():
+        if error is not None:
+            cause = Cause.ERROR
+        elif self.collided():
             cause = Cause.COLLISION
         elif g.outcome == GrabberOutcome.CAPTURED:
             cause = Cause.CAPTURED if in_basket else Cause.DROPPED
@@ -162,7 +167,7 @@ class MissionRun:
             attempts=g.attempts, min_clearance_m=self.min_clearance, duration_s=self.sim.t,
             wall_s=wall_s, events=list(w.events),
             mission_log={n: a.log for n, a in self.agents.items()},
-            comms=asdict(self.bus.stats),
+            comms=asdict(self.bus.stats), error=error,
             samples={k: np.array(v) for k, v in self.samples.items()})
 
     def close(self) -> None:
@@ -183,6 +188,7 @@ def run_mission(scenario: Scenario, seed: int | None = None, camera: CameraMode 
                    leave=False, mininterval=0.5, disable=not sys.stderr.isatty())
     t0 = time.perf_counter()
     last = 0
+    error = None
     try:
         while not run.finished:
             run.step()
@@ -191,8 +197,11 @@ def run_mission(scenario: Scenario, seed: int | None = None, camera: CameraMode 
             if bar is not None and int(run.t) > last:
                 bar.update(int(run.t) - last)
                 last = int(run.t)
+    except AircatchError as e:
+        # Whatever broke inside the run ends it with its reason recorded.
+        error = f"{type(e).__name__}: {e}"
     finally:
         if bar is not None:
             bar.close()
         run.close()
-    return run.result(time.perf_counter() - t0)
+    return run.result(time.perf_counter() - t0, error)

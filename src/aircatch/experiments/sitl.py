@@ -322,6 +322,7 @@ class CopterEndpoint:
             self.armed = True
             self._armed_at = self.sim.t
             self.statustext("Arming motors")
+            self._send(self._heartbeat())
             return A.MAV_RESULT_ACCEPTED
         if not self.armed:
             return A.MAV_RESULT_ACCEPTED
@@ -332,6 +333,7 @@ class CopterEndpoint:
             self.veh.autopilot.mode = FlightMode.DISARMED  # forced: motors stop, it falls
         self.armed = False
         self.statustext("Disarming motors")
+        self._send(self._heartbeat())
         return A.MAV_RESULT_ACCEPTED
 
     def _takeoff(self, alt: float) -> int:
@@ -663,6 +665,8 @@ class SitlServer:
             self.close()
             raise
         self._n_events = 0
+        self._modes = {n: None for n in self.sim.vehicles}
+        self._upset = {n: False for n in self.sim.vehicles}
         self.stopped = False
 
     def describe(self) -> str:
@@ -710,6 +714,7 @@ class SitlServer:
                 for f in self.feeds:
                     f.update(t)
                 self._report_events(progress)
+                self._watch(t)
                 lag = (time.monotonic() - sim_wall0) - t / speed
                 if lag < 0:
                     time.sleep(-lag)
@@ -719,6 +724,21 @@ class SitlServer:
         finally:
             wall = time.monotonic() - wall0
         return self.result(wall)
+
+    def _watch(self, t: float) -> None:
+        """Log autopilot mode changes and upsets (tilt beyond 60 degrees)."""
+        for n, v in self.sim.vehicles.items():
+            m = v.mode()
+            if m != self._modes[n]:
+                log.info("%s: autopilot %s at %.2f s", n, m.value, t)
+                self._modes[n] = m
+            R22 = 1.0 - 2.0 * (v.state().q_WB[1] ** 2 + v.state().q_WB[2] ** 2)
+            upset = R22 < 0.5
+            if upset and not self._upset[n]:
+                st = self.sim.world.body_state(n)
+                log.warning("%s: upset at %.2f s: tilt %.0f deg, %.1f m up, autopilot %s", n, t,
+                            math.degrees(math.acos(max(-1.0, min(1.0, R22)))), st.p[2], m.value)
+            self._upset[n] = upset
 
     def _report_events(self, progress) -> None:
         ev = self.sim.world.events
@@ -750,11 +770,25 @@ class SitlServer:
 
 def run_sitl(scenario: Scenario, opts: SitlOptions, duration_s: float, seed: int | None = None,
              out=sys.stderr) -> SitlResult:
+    """Run the simulator until ``duration_s`` or SIGINT/SIGTERM, then report."""
+    import signal
+    import threading
+
     server = SitlServer(scenario, opts, seed)
     print(server.describe(), file=out, flush=True)
+    old = {}
+
+    def stop(signum, frame):
+        server.stopped = True
+
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, stop)
     try:
         return server.run(duration_s, progress=lambda s: print(s, file=out, flush=True))
     finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
         server.close()
 
 

@@ -91,8 +91,19 @@ def aim_camera(K: CameraIntrinsics, p_WC: np.ndarray, p_W: np.ndarray, u: float,
 
 @dataclass(frozen=True)
 class ViewSettings:
-    """Ranges of the random views."""
+    """Ranges of the random views.
 
+    ``mode`` "around": the camera anywhere around the ball or the drone (``distance_m``,
+    ``elevation_deg``, the aimed object at a random place in the image).  "post": the camera near
+    its UAV's post (its start at its hold altitude, moved by up to ``post_jitter_m``), heading at
+    the target's pattern centre give or take ``post_yaw_deg``, pitched by ``post_pitch_deg``: the
+    scene as the scenario lays it out for that UAV (the decoys scene's observer).
+    """
+
+    mode: str = "around"
+    post_jitter_m: tuple[float, float, float] = (5.0, 4.0, 2.0)
+    post_yaw_deg: float = 25.0
+    post_pitch_deg: tuple[float, float] = (-14.0, 8.0)
     distance_m: tuple[float, float] = (2.0, 40.0)
     # Distances are drawn uniformly in log distance, so every apparent size is well covered.
     log_uniform: bool = True
@@ -173,6 +184,7 @@ class SyntheticViews:
         self._R_BC = R_WB.T @ R_WC
         self._p_BC = R_WB.T @ (p_WC - p_B)
         self._pattern = make_pattern(scenario.target.pattern)
+        self._own_mask: np.ndarray | None = None
         m = self.world.model
         self._base = {
             "sun_diffuse": np.array(m.light_diffuse, copy=True),
@@ -238,6 +250,11 @@ class SyntheticViews:
         R_T = euler_to_matrix(rng.uniform(-tilt, tilt), rng.uniform(-tilt, tilt), rng.uniform(-np.pi, np.pi))
         sw = np.radians(s.rod_swing_deg)
         self.pose_target(p_T, R_T, rng.uniform(-sw, sw), rng.uniform(-sw, sw))
+        if s.mode == "post":
+            self._pose_at_post(rng, s)
+            return
+        if s.mode != "around":
+            raise ValueError(f"view mode must be 'around' or 'post', got {s.mode!r}")
         aim = (self.world.pose(self.world.target_name)[0] if rng.uniform() < s.aim_drone_share
                else self.world.ball_position())
         lo, hi = s.distance_m
@@ -256,10 +273,24 @@ class SyntheticViews:
         roll = np.radians(rng.uniform(-s.camera_roll_deg, s.camera_roll_deg))
         self.pose_camera(aim_camera(self.K, p_C, aim, u, v, roll), p_C)
 
+    def _pose_at_post(self, rng: np.random.Generator, s: ViewSettings) -> None:
+        u = next(u for u in self.scenario.uavs if u.name == self.owner)
+        post = np.array(u.start_m, float) + np.array([0.0, 0.0, u.hold_altitude_m])
+        p_C = post + rng.uniform(-1.0, 1.0, 3) * np.array(s.post_jitter_m)
+        p_C[2] = np.clip(p_C[2], s.min_camera_altitude_m, s.max_camera_altitude_m)
+        to = np.array(self.scenario.target.pattern.center_m, float) - p_C
+        yaw = math.atan2(to[1], to[0]) + math.radians(rng.uniform(-s.post_yaw_deg, s.post_yaw_deg))
+        pitch = math.radians(rng.uniform(*s.post_pitch_deg))
+        roll = math.radians(rng.uniform(-5.0, 5.0))
+        # Optical axis along the heading, pitched up by ``pitch``, image rolled by ``roll``.
+        f = np.array([math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw), math.sin(pitch)])
+        self.pose_camera(look_rotation(f, roll), p_C)
+
     def render(self, rng: np.random.Generator | None = None,
                augment: AugmentSettings | None = None) -> SyntheticView:
         """Render the camera at the current pose, with its ground truth; ``augment`` (with
         ``rng``) degrades the image after rendering."""
+        hidden = self.own_uav_mask()
         frame = self.rig.render(self.camera)
         pose = (frame.R_WC, frame.p_W)
         occ = self.truth.occluders(self.camera)
@@ -270,9 +301,26 @@ class SyntheticViews:
             image = degrade(image, rng, augment)
         return SyntheticView(
             image=image, camera=self.camera, intrinsics=self.K, R_WC=frame.R_WC, p_WC=frame.p_W,
-            ball=self.truth.ball_view(self.camera, occ, pose),
+            ball=self.truth.ball_view(self.camera, occ, pose, hidden),
             drone=self.truth.drone_view(self.camera, pose),
-            decoys=tuple(self.truth.decoy_views(self.camera, occ, pose)))
+            decoys=tuple(self.truth.decoy_views(self.camera, occ, pose, hidden)))
+
+    def own_uav_mask(self) -> np.ndarray:
+        """(H, W) bool: pixels where the camera's own UAV is in view (a grabber's claws and
+        basket below its body camera), found once by rendering with and without its geoms.  The
+        parts are rigid with the camera as long as the arm does not move, which posing does not
+        do."""
+        if self._own_mask is None:
+            m = self.world.model
+            own = m.body(self.owner).id
+            geoms = np.nonzero(m.body_rootid[m.geom_bodyid] == own)[0]
+            rgba = np.array(m.geom_rgba[geoms], copy=True)
+            with_own = self.rig.render(self.camera).image
+            m.geom_rgba[geoms, 3] = 0.0  # alpha 0: not drawn
+            without = self.rig.render(self.camera).image
+            m.geom_rgba[geoms] = rgba
+            self._own_mask = np.any(with_own != without, axis=2)
+        return self._own_mask
 
     def sample(self, rng: np.random.Generator, settings: ViewSettings = ViewSettings(),
                augment: AugmentSettings | None = None) -> SyntheticView:

@@ -97,12 +97,14 @@ class SphereView:
 
 
 def sphere_view(K: CameraIntrinsics, R_WC: np.ndarray, p_WC: np.ndarray, centre_W: np.ndarray,
-                diameter_m: float, occluders: tuple[OrientedBox, ...] = ()) -> SphereView | None:
+                diameter_m: float, occluders: tuple[OrientedBox, ...] = (),
+                hidden_px: np.ndarray | None = None) -> SphereView | None:
     """Image circle, in-image and unoccluded fractions of a sphere; None when it is not wholly in
     front of the camera.
 
     The fractions are estimated on 64 points spread over the image circle: a point counts as
-    visible when it lies in the image (within the pixel grid) and the ray through it reaches the
+    visible when it lies in the image (within the pixel grid), not on a pixel that ``hidden_px``
+    ((H, W) bool, e.g. the camera's own UAV in view) marks, and the ray through it reaches the
     sphere before any occluder.
     """
     centre_W = np.asarray(centre_W, float)
@@ -116,6 +118,11 @@ def sphere_view(K: CameraIntrinsics, R_WC: np.ndarray, p_WC: np.ndarray, centre_
               & (pts[:, 1] >= -0.5) & (pts[:, 1] <= K.height - 0.5))
     in_image = float(inside.mean())
     blocked = np.zeros(len(pts), bool)
+    if hidden_px is not None and inside.any():
+        ij = np.round(pts[inside]).astype(int)
+        ij[:, 0] = np.clip(ij[:, 0], 0, K.width - 1)
+        ij[:, 1] = np.clip(ij[:, 1], 0, K.height - 1)
+        blocked[np.nonzero(inside)[0]] = hidden_px[ij[:, 1], ij[:, 0]]
     centre_by = None
     if occluders:
         rays_C = np.column_stack([(pts[:, 0] - K.cx) / K.fx, (pts[:, 1] - K.cy) / K.fy,

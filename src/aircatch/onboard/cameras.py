@@ -97,11 +97,14 @@ class RawFrame:
     """What a source delivers: an RGB image, or (simulator feed, model mode) detections; the
     intrinsics when the source knows them."""
 
-    __slots__ = ("seq", "image", "detections", "intrinsics", "drone_boxes")
+    __slots__ = ("seq", "image", "detections", "intrinsics", "drone_boxes", "t_boot")
 
-    def __init__(self, seq: int, image=None, detections=None, intrinsics=None, drone_boxes=()) -> None:
+    def __init__(self, seq: int, image=None, detections=None, intrinsics=None, drone_boxes=(),
+                 t_boot: float | None = None) -> None:
         self.seq, self.image, self.detections, self.intrinsics, self.drone_boxes = \
             seq, image, detections, intrinsics, drone_boxes
+        # Capture time on the autopilot's clock (s since its boot), where the source knows it.
+        self.t_boot = t_boot
 
 
 class DeviceSource:
@@ -217,8 +220,9 @@ class FeedSource:
             return None
         self._given = got[0]
         f = got[2]
+        # The simulator's clock is its autopilots' (time_boot_ms is simulation time).
         return RawFrame(got[0], image=f.image, detections=f.detections, intrinsics=f.intrinsics,
-                        drone_boxes=f.drone_boxes)
+                        drone_boxes=f.drone_boxes, t_boot=f.t_sim)
 
     def close(self) -> None:
         pass
@@ -255,7 +259,9 @@ class OnboardBallCamera:
     source : DeviceSource, VideoFileSource or FeedSource.
     intrinsics : the camera's pinhole (after undistortion); a feed's own intrinsics win.
     mount : where the camera sits on the vehicle.
-    vehicle_state : callable giving the vehicle's latest state.
+    vehicle : the vehicle the camera is on.  Its state at the frame's capture gives the pose:
+        ``state_at_boot(t)`` for frames stamped on the autopilot's clock, ``state_at(t)`` for
+        frames ``latency_s`` old, else the latest ``state()``.
     extension : callable giving the arm extension now (m).
     pipeline : the image pipeline (:class:`~aircatch.perception.cascade.BallCascade`) for sources
         that deliver images.
@@ -264,13 +270,16 @@ class OnboardBallCamera:
     """
 
     def __init__(self, name: str, source, intrinsics: CameraIntrinsics, mount: CameraMountModel,
-                 vehicle_state: Callable[[], VehicleState], extension: Callable[[], float] = lambda: 0.0,
-                 pipeline=None, undistort: Undistorter | None = None, keep_image: bool = False) -> None:
+                 vehicle, extension: Callable[[], float] = lambda: 0.0,
+                 pipeline=None, undistort: Undistorter | None = None, keep_image: bool = False,
+                 latency_s: float = 0.0) -> None:
         self.name = name
         self.source = source
         self.K = intrinsics
         self.mount = mount
-        self.vehicle_state = vehicle_state
+        self.vehicle = vehicle
+        self.latency_s = latency_s
+        self._last_t = -math.inf
         self.extension = extension
         self.pipeline = pipeline
         self.undistort = undistort
@@ -288,10 +297,13 @@ class OnboardBallCamera:
         if f is None:
             return None
         try:
-            st = self.vehicle_state()
+            st, t_frame = self._state_at_frame(f, t)
         except AircatchError:
             return None  # no vehicle state yet: the pose is unknown
         self.last_frame_t = t
+        # The frame's own time (capture), kept increasing for the tracker.
+        t_frame = min(max(t_frame, self._last_t + 1e-4), t)
+        self._last_t = t_frame
         self.n_frames += 1
         K = f.intrinsics or self.K
         R_WC, p_W = self.mount.pose(st, self.extension())
@@ -305,16 +317,25 @@ class OnboardBallCamera:
                     image = self.undistort(image)
                 if self.pipeline is None:
                     raise AircatchError(f"camera {self.name}: images need an image pipeline")
-                res = self.pipeline.process(image, K, t, R_WC.T @ _DOWN_W)
+                res = self.pipeline.process(image, K, t_frame, R_WC.T @ _DOWN_W)
                 dets, boxes = res.detections, res.drone_boxes
             except (AircatchError, cv2.error, ValueError) as e:
                 self.n_failures += 1
                 if self.n_failures <= 3:
                     log.warning("camera %s: frame failed: %s", self.name, e)
                 dets, boxes = (), ()
-        dets = tuple(dataclasses.replace(d, t=t) for d in dets)
-        return CameraObservation(t=t, camera=self.name, detections=dets, intrinsics=K, R_WC=R_WC, p_W=p_W,
+        dets = tuple(dataclasses.replace(d, t=t_frame) for d in dets)
+        return CameraObservation(t=t_frame, camera=self.name, detections=dets, intrinsics=K, R_WC=R_WC, p_W=p_W,
                                  image=image if self.keep_image else None, drone_boxes=tuple(boxes))
+
+    def _state_at_frame(self, f: RawFrame, t: float) -> tuple[VehicleState, float]:
+        v = self.vehicle
+        if f.t_boot is not None and hasattr(v, "state_at_boot") and v.boot_offset() is not None:
+            off = v.boot_offset()
+            return v.state_at_boot(f.t_boot), f.t_boot - off
+        if self.latency_s > 0 and hasattr(v, "state_at"):
+            return v.state_at(t - self.latency_s), t - self.latency_s
+        return v.state(), t
 
     def close(self) -> None:
         self.source.close()

@@ -213,8 +213,9 @@ class OnboardRunner:
             self._closers.append(src.close)
             und = Undistorter(cal) if cal is not None else None
             K = und.K if und is not None else ideal_intrinsics(c)
-            cams[c.name] = OnboardBallCamera(c.name, src, K, CameraMountModel(c, u.manipulator), vehicle.state,
-                                             ext, BallCascade(drone_detector=drone), und)
+            latency = 0.0 if spec.startswith("sitl:") else (ccfg.latency_s if ccfg is not None else 0.06)
+            cams[c.name] = OnboardBallCamera(c.name, src, K, CameraMountModel(c, u.manipulator), vehicle,
+                                             ext, BallCascade(drone_detector=drone), und, latency_s=latency)
         for rx in receivers.values():
             self._closers.append(rx.close)
         return cams

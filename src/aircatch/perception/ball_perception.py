@@ -34,8 +34,8 @@ class CameraView:
 
     @property
     def seen(self) -> bool:
-        """A confirmed track, updated by a detection in this frame."""
-        return self.track is not None and self.track.state == TrackState.CONFIRMED
+        """A confirmed track, updated by a detection in this frame, with a range estimate."""
+        return self.track is not None and self.track.state == TrackState.CONFIRMED and self.estimate is not None
 
     @property
     def drone_seen(self) -> bool:

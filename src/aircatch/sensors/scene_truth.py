@@ -129,17 +129,19 @@ class SceneTruth:
         return tuple(out) + self._static
 
     def ball_view(self, camera: str, occluders: tuple[OrientedBox, ...] | None = None,
-                  pose: tuple[np.ndarray, np.ndarray] | None = None) -> SphereView | None:
+                  pose: tuple[np.ndarray, np.ndarray] | None = None,
+                  hidden_px: np.ndarray | None = None) -> SphereView | None:
         """The ball in ``camera`` (see :func:`sphere_view`); None when it is not in front.
-        ``pose`` (R_WC, p_WC) saves a kinematics pass when the caller has it."""
+        ``pose`` (R_WC, p_WC) saves a kinematics pass when the caller has it; ``hidden_px``
+        marks pixels where the camera's own UAV is in view."""
         R, p = pose if pose is not None else self.rig.pose(camera)
         occ = self.occluders(camera) if occluders is None else occluders
         return sphere_view(self.rig.intrinsics(camera), R, p, self.world.ball_position(),
-                           self.ball_diameter_m, occ)
+                           self.ball_diameter_m, occ, hidden_px)
 
     def decoy_views(self, camera: str, occluders: tuple[OrientedBox, ...] | None = None,
-                    pose: tuple[np.ndarray, np.ndarray] | None = None
-                    ) -> list[tuple[str, SphereView]]:
+                    pose: tuple[np.ndarray, np.ndarray] | None = None,
+                    hidden_px: np.ndarray | None = None) -> list[tuple[str, SphereView]]:
         """The decoy balls in front of ``camera`` with their views (each decoy's own box is left
         out of its occluders)."""
         if not self._decoys:
@@ -149,7 +151,7 @@ class SceneTruth:
         K = self.rig.intrinsics(camera)
         out = []
         for name, c, dia in self._decoys:
-            v = sphere_view(K, R, p, c, dia, tuple(b for b in occ if b.name != name))
+            v = sphere_view(K, R, p, c, dia, tuple(b for b in occ if b.name != name), hidden_px)
             if v is not None:
                 out.append((name, v))
         return out

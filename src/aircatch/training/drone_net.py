@@ -2,9 +2,9 @@
 
 The paper (Sec. 3.1) uses Tiny YOLO v3 to find the drone that carries the ball.  This network
 keeps Tiny YOLO v3's shape -- a plain strided conv-BN-LeakyReLU backbone and two detection scales
-(strides 16 and 32) joined by an upsampling path -- but is far thinner (about 0.5 M parameters
-instead of 8.7 M) so that it trains from scratch on one CPU thread and runs at well over 25 frames/s
-on one core.  Its head is anchor-free (FCOS-style): each cell of a level predicts
+(strides 16 and 32) joined by an upsampling path -- but is far thinner (1.3 M parameters and
+about 0.5 GMAC at 320 x 320, against Tiny YOLO v3's 8.7 M and 2.8 GMAC at 416) so that it trains
+from scratch on one CPU thread in about an hour and runs at about 100 frames/s on one core.  Its head is anchor-free (FCOS-style): each cell of a level predicts
 
     channel 0     objectness logit (its sigmoid is the detection score)
     channels 1-4  distances (l, t, r, b) from the cell centre to the box sides, in units of the

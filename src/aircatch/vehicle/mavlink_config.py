@@ -47,9 +47,10 @@ class MavlinkConfig(StrictModel):
     command_timeout_s: Pos = 1.5
     command_retries: Annotated[int, Field(ge=0, le=10)] = 3
     # Telemetry requested with MAV_CMD_SET_MESSAGE_INTERVAL (Hz).  ArduPilot's SRx_* defaults
-    # are far slower (1-4 Hz) than the guidance needs.
+    # are far slower (1-4 Hz) than the guidance needs; the camera poses are interpolated in the
+    # position and attitude streams at each frame's time, so those run at 50 Hz.
     message_rates_hz: dict[str, Pos] = Field(default_factory=lambda: {
-        "LOCAL_POSITION_NED": 30.0, "ATTITUDE": 30.0, "DISTANCE_SENSOR": 20.0,
+        "LOCAL_POSITION_NED": 50.0, "ATTITUDE": 50.0, "DISTANCE_SENSOR": 20.0,
         "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "GLOBAL_POSITION_INT": 5.0})
     # Velocity set-points are re-sent at this rate while fresh (the guidance rate).
     stream_rate_hz: Pos = 20.0
@@ -203,6 +204,9 @@ class CameraSourceConfig(StrictModel):
 
     source: str | None = None
     calibration: CalibrationConfig | None = None
+    # Exposure to delivery (s): the frame's pose is the vehicle's state this long before it
+    # arrived (a C920 over USB: about 60 ms).  The simulator's feed carries its own time stamps.
+    latency_s: NonNeg = 0.06
 
 
 class DryRunConfig(StrictModel):

@@ -89,6 +89,51 @@ def _command_name(command: int) -> str:
         return str(command)
 
 
+def _bracket(hist, tb: float):
+    """(older, newer) samples around ``tb`` (either may be the same sample at the ends)."""
+    if tb <= hist[0][0]:
+        return hist[0], hist[0]
+    if tb >= hist[-1][0]:
+        return hist[-1], hist[-1]
+    lo, hi = 0, len(hist) - 1
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if hist[mid][0] <= tb:
+            lo = mid
+        else:
+            hi = mid
+    return hist[lo], hist[hi]
+
+
+def _interp_pos(hist, tb: float):
+    a, b = _bracket(hist, tb)
+    if a is b:
+        dt = min(max(tb - a[0], 0.0), 0.25)
+        return a[1] + a[2] * dt, a[2]
+    f = (tb - a[0]) / (b[0] - a[0])
+    return a[1] + f * (b[1] - a[1]), a[2] + f * (b[2] - a[2])
+
+
+def _quat_mul(a, b):
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def _interp_att(hist, tb: float):
+    a, b = _bracket(hist, tb)
+    if a is b:
+        dt = min(max(tb - a[0], 0.0), 0.25)
+        half = 0.5 * a[2] * dt  # body rates: q_WB <- q_WB * exp(omega dt / 2)
+        q = _quat_mul(a[1], np.array([1.0, *half]))
+        return q / np.linalg.norm(q), a[2]
+    f = (tb - a[0]) / (b[0] - a[0])
+    qb = b[1] if float(a[1] @ b[1]) >= 0 else -b[1]
+    q = (1 - f) * a[1] + f * qb
+    return q / np.linalg.norm(q), a[2] + f * (b[2] - a[2])
+
+
 def _text(x) -> str:
     if isinstance(x, bytes):
         x = x.decode("utf-8", "replace")
@@ -145,6 +190,10 @@ class MavlinkVehicle(Vehicle):
         self._omega_B = None
         self._att_t = -math.inf
         self._quat_t = -math.inf
+        # Recent telemetry by autopilot time (s since its boot), for the pose at a camera frame.
+        self._pos_hist: deque = deque(maxlen=128)   # (t_boot, p_ned, v_ned)
+        self._att_hist: deque = deque(maxlen=128)   # (t_boot, q_WB, omega_B)
+        self._offsets: deque = deque(maxlen=64)     # (t_local, t_boot - t_local)
         self._lidar_m = math.inf
         self._lidar_t = -math.inf
         self._grab = False
@@ -413,16 +462,19 @@ class MavlinkVehicle(Vehicle):
                 self._p_ned = np.array([m.x, m.y, m.z], float)
                 self._v_ned = np.array([m.vx, m.vy, m.vz], float)
                 self._pos_t = now
+                self._history(self._pos_hist, m.time_boot_ms, now, (self._p_ned, self._v_ned))
                 self._check_climb()
             elif typ == "ATTITUDE":
                 if now - self._quat_t > 0.5:  # ATTITUDE_QUATERNION, when streamed, is used instead
                     self._q_WB = euler_ned_to_quat_enu(m.roll, m.pitch, m.yaw)
-                self._omega_B = body_rates_frd_to_flu(m.rollspeed, m.pitchspeed, m.yawspeed)
+                    self._omega_B = body_rates_frd_to_flu(m.rollspeed, m.pitchspeed, m.yawspeed)
+                    self._history(self._att_hist, m.time_boot_ms, now, (self._q_WB, self._omega_B))
                 self._att_t = now
             elif typ == "ATTITUDE_QUATERNION":
                 self._quat_t = now
                 self._q_WB = quat_ned_to_enu((m.q1, m.q2, m.q3, m.q4))
                 self._omega_B = body_rates_frd_to_flu(m.rollspeed, m.pitchspeed, m.yawspeed)
+                self._history(self._att_hist, m.time_boot_ms, now, (self._q_WB, self._omega_B))
                 self._att_t = now
             elif typ == "DISTANCE_SENSOR":
                 if m.orientation == mm.ROTATION_DOWN:
@@ -441,6 +493,17 @@ class MavlinkVehicle(Vehicle):
                 self.battery_remaining_pct = int(m.battery_remaining)
             elif self.grab_cfg is not None:
                 self._on_grab_message(typ, m, now)
+
+    def _history(self, hist: deque, time_boot_ms: int, now: float, values: tuple) -> None:
+        tb = time_boot_ms / 1000.0
+        if hist and tb < hist[-1][0] - 1.0:  # the autopilot rebooted: its clock restarted
+            self._pos_hist.clear()
+            self._att_hist.clear()
+            self._offsets.clear()
+        if hist and tb <= hist[-1][0]:
+            return
+        hist.append((tb, *values))
+        self._offsets.append((now, tb - now))
 
     def _on_grab_message(self, typ: str, m, now: float) -> None:
         g = self.grab_cfg
@@ -495,6 +558,40 @@ class MavlinkVehicle(Vehicle):
     def has_state(self) -> bool:
         with self._lock:
             return self._p_ned is not None and self._q_WB is not None
+
+    # ======================================================================= timed states
+    def boot_offset(self) -> float | None:
+        """Autopilot time minus mission time (s), from the telemetry's time_boot_ms: the largest
+        recent (t_boot - t_received), i.e. the offset less the shortest transit."""
+        with self._lock:
+            if not self._offsets:
+                return None
+            t_last = self._offsets[-1][0]
+            return max(o for t, o in self._offsets if t_last - t < 2.0)
+
+    def state_at(self, t: float) -> VehicleState:
+        """The state at mission time ``t`` (interpolated in the telemetry; see :meth:`state_at_boot`)."""
+        off = self.boot_offset()
+        if off is None:
+            return self.state()
+        return self.state_at_boot(t + off, t)
+
+    def state_at_boot(self, t_boot: float, t: float | None = None) -> VehicleState:
+        """The state at autopilot time ``t_boot`` (s since its boot): positions interpolated
+        linearly, attitude by normalised quaternion interpolation, extrapolated with the
+        velocity and the body rates by at most 0.25 s past the newest sample.  ``t`` is the time
+        stamp to give it (mission time; by default converted with :meth:`boot_offset`)."""
+        with self._lock:
+            if not self._pos_hist or not self._att_hist:
+                return self.state()
+            p, v = _interp_pos(self._pos_hist, t_boot)
+            q, w = _interp_att(self._att_hist, t_boot)
+            armed = self._armed
+        if t is None:
+            off = self.boot_offset()
+            t = t_boot - off if off is not None else self.clock()
+        return VehicleState(t=t, p_W=self.origin_W + ned_to_enu(p), v_W=ned_to_enu(v), q_WB=q, omega_B=w,
+                            armed=armed)
 
     # ===================================================================== Vehicle interface
     def state(self) -> VehicleState:
