@@ -10,7 +10,7 @@ import pytest
 
 from aircatch.errors import AircatchError, FrameError
 from aircatch.perception.drone_detector import (DEFAULT_MODEL, DroneDetection, DroneDetector,
-                                                Letterbox, ModelError, bench_drone,
+                                                ModelError, bench_drone,
                                                 decode_outputs, evaluate_drone, letterbox, nms)
 from aircatch.perception.yolo_dataset import DatasetError
 
