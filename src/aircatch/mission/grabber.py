@@ -290,7 +290,14 @@ class GrabberAgent(Agent):
         """
         est, R_WC = ee.estimate, ee.obs.R_WC
         ring_W = ee.obs.p_W + R_WC[:, 2] * self._ring_ahead_of_ee_cam
-        e = est.p_W - ring_W
+        # Where the ring would be with the vehicle level: 1 m ahead of the centre of mass, the
+        # ring rises and sinks by 17 cm per 10 degrees of pitch, and a loop closed on that
+        # would fight the vehicle's own acceleration.
+        R_WB = quat_to_matrix(st.q_WB)
+        ring_B = R_WB.T @ (ring_W - st.p_W)
+        c, s = math.cos(st.yaw), math.sin(st.yaw)
+        R_yaw = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        e = est.p_W - (st.p_W + R_yaw @ ring_B)
         # The run-in is level, along the vehicle's heading: the error across it is the ball's
         # offset to the left and up.  (Across the basket's own tilted axis it would move with
         # the vehicle's pitch and couple the vertical loop to the horizontal one.)
@@ -301,7 +308,6 @@ class GrabberAgent(Agent):
         speed = self.mc.closing_speed_mps if closing else \
             self.cfg.guidance.kp_r * (along - self.mc.align_range_m)
         v_W = v_ball + self.mc.align_gain * across + speed * fwd
-        c, s = math.cos(st.yaw), math.sin(st.yaw)
         v_H = np.array([c * v_W[0] + s * v_W[1], -s * v_W[0] + c * v_W[1], v_W[2]])
         # Eq. 1 in bearing form keeps the basket facing the ball: the ball's horizontal bearing
         # from the vehicle rather than its pixel column, which the arm's lever arm would distort.
