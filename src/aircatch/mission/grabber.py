@@ -183,7 +183,20 @@ class GrabberAgent(Agent):
         if self._fresh_estimate(t) is not None and t - self.state_since > 2.0:
             self.set_state(t, GrabberState.TRANSIT, "new estimate")
             return
-        self.send(BodyVelocityCommand(t, np.zeros(3), math.radians(self.mc.search_yaw_rate_deg_s)))
+        # Turn on the spot, at the height where the ball was last known and far enough from
+        # there that it fits in the camera's vertical field of view.
+        v = np.zeros(3)
+        w = self.perception.world
+        if w.initialised:
+            last = w.estimate(w.last_update_t)[0]
+            d = st.p_W - last
+            v[2] = min(max(self.cfg.guidance.kp_z * 100.0 * (last[2] - self.body_cam_height - st.p_W[2]), -1.0), 1.0)
+            horiz = math.hypot(d[0], d[1])
+            if horiz < self.mc.track_range_m + 2.0:
+                away = np.array([d[0], d[1], 0.0]) / max(horiz, 1e-6)
+                c, s = math.cos(st.yaw), math.sin(st.yaw)
+                v[0], v[1] = c * away[0] + s * away[1], -s * away[0] + c * away[1]
+        self.send(BodyVelocityCommand(t, v, math.radians(self.mc.search_yaw_rate_deg_s)))
 
     def _track(self, t, st, body, ee) -> None:
         if body is None:
@@ -267,7 +280,7 @@ class GrabberAgent(Agent):
             # frame as it enters the ring; hold the last command (the closing speed must not
             # drop, or the ball is nudged off at the mouth and falls) and let the switch tell.
             # Far out, or for too long, it is a miss.
-            if t - self._seen_ee_t > 1.0 or self._last_ee_range > 2.0:
+            if t - self._seen_ee_t > 1.0 or (self._last_ee_range > 2.0 and t - self._seen_ee_t > 0.3):
                 if self._switch_since is None:
                     self._start_backoff(t, "ball left the end-effector camera without a grab")
                     return
@@ -330,14 +343,19 @@ class GrabberAgent(Agent):
 
     def _backoff(self, t, st, body, ee) -> None:
         est = self._fresh_estimate(t)
-        far = est is None or float(np.linalg.norm(est[0] - st.p_W)) > self.mc.backoff_range_m
-        if far and t - self.state_since > 1.0:
+        far = est is None or math.hypot(*(est[0] - st.p_W)[:2]) > self.mc.backoff_range_m
+        if (far and t - self.state_since > 1.0) or t - self.state_since > 8.0:
             if self.attempts >= self.mc.max_attempts:
                 self._give_up(t, GrabberOutcome.MISSED, f"{self.attempts} attempts")
             else:
                 self.set_state(t, GrabberState.TRACK, "retry")
             return
-        self.send(BodyVelocityCommand(t, np.array([-1.0, 0.0, -0.2]), 0.0))
+        # Straight back at the ball's pace plus 1 m/s, holding height: away from the target
+        # drone without losing the ball below the camera's view.
+        v_ball = self._ball_velocity(t)
+        c, s = math.cos(st.yaw), math.sin(st.yaw)
+        fwd_ball = c * v_ball[0] + s * v_ball[1]
+        self.send(BodyVelocityCommand(t, np.array([min(fwd_ball, 0.0) - 1.0, 0.0, 0.0]), 0.0))
 
     def _land(self, t, st, body, ee) -> None:
         if self.vehicle.mode() == FlightMode.LANDED:
