@@ -144,7 +144,8 @@ class GrabberAgent(Agent):
     # ------------------------------------------------------------------------------ states
     def _wait(self, t, st, body, ee) -> None:
         if self._fresh_estimate(t) is not None:
-            self.set_state(t, GrabberState.TAKEOFF, "report received")
+            # A report, or the ball seen from the ground by its own camera.
+            self.set_state(t, GrabberState.TAKEOFF, "ball located")
 
     def _takeoff(self, t, st, body, ee) -> None:
         if not self._started:
