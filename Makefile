@@ -17,13 +17,14 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/aircatch world collaborative --duration 20 --out runs/demo
+	$(BIN)/aircatch run collaborative --camera render --out runs/demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
 	$(BIN)/aircatch bench world
+	$(BIN)/aircatch bench perception
 
 clean:
 	rm -rf $(VENV) runs

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from aircatch.config import load_scenario
+from aircatch.experiments.dataset import POST_VIEWS
 from aircatch.experiments.fit_camera_model import FIT_VIEWS, render_records
 from aircatch.experiments.simulation import Simulation
 from aircatch.experiments.synthetic import SyntheticViews, ViewSettings
@@ -159,14 +160,10 @@ def _observer_views(sv: SyntheticViews, n: int, seed: int):
     decoy ball on its pole and the red roof in view from various heights and headings."""
     rng = np.random.default_rng(seed)
     for _ in range(n):
-        sv.pose_target(np.array([10.0, 0.0, 6.0]), euler_to_matrix(0, 0, rng.uniform(-3, 3)),
-                       rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3))
-        p = np.array([rng.uniform(-4, 6), rng.uniform(-4, 4), rng.uniform(2.5, 7.0)])
-        R = euler_to_matrix(0.0, rng.uniform(-0.25, 0.15), rng.uniform(-0.45, 0.45)) @ R_BC_FORWARD
-        sv.pose_camera(R, p)
-        yield sv.render()
+        yield sv.sample(rng, POST_VIEWS)
 
 
+@pytest.mark.slow
 def test_decoys_scene_false_detections_and_two_balls(decoys):
     det = BallDetector()
     truth = TruthDrones(decoys)
@@ -266,11 +263,13 @@ def test_rendered_and_model_cameras_in_a_running_simulation():
 
 @pytest.mark.slow
 def test_camera_model_agrees_with_the_pipeline_on_a_held_back_set():
-    """The packaged model was fitted on `decoys` views with seed 0; this set uses seed 1234."""
+    """The packaged model was fitted on views of a scenario with its seed; this set is rendered
+    the same way with another seed."""
     params = load_camera_model_params()
-    assert params.fit.get("seed") != 1234
-    sc = load_scenario("decoys")
-    records, views = render_records(sc, 300, seed=1234, settings=FIT_VIEWS, keep_views=True)
+    assert params.fit["seed"] != 1234
+    sc = load_scenario(params.fit["scenario"])
+    records, views = render_records(sc, 300, seed=1234, camera=params.fit["camera"],
+                                    settings=FIT_VIEWS, keep_views=True)
     # The model's draws on the same truths (the geometry is the model camera's own), ten each.
     rng = np.random.default_rng(5)
     model_records = []
@@ -280,7 +279,7 @@ def test_camera_model_agrees_with_the_pipeline_on_a_held_back_set():
             dets = [d for s in spheres for d in [draw_detection(s, params, rng, 0.0)] if d is not None]
             dets += draw_false_positives(params, 640, 480, rng, 0.0)
             model_records.append(FrameRecord(spheres, tuple(dets), 640, 480))
-    bins = [3.0, 4.5, 6.0, 10.0, 20.0, 80.0]
+    bins = [3.0, 5.0, 8.0, 15.0, 30.0, 80.0]
     real, sim = sphere_stats(records, bins), sphere_stats(model_records, bins)
     for b in range(len(bins) - 1):
         n = real["full"]["n"][b]

@@ -370,7 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("what", choices=["camera-model"])
     s.add_argument("--frames", type=int, default=1500, help="rendered frames to fit on (default 1500)")
     s.add_argument("--out", default=None, help="JSON file (default: the packaged parameters)")
-    s.add_argument("--scenario", default="decoys", help="world to render (default: decoys)")
+    s.add_argument("--scenario", default="static", help="world to render (default: static, the paper's first experiment)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--camera", default=None)
     s.add_argument("--json", action="store_true")

@@ -124,11 +124,11 @@ def render_dataset(scenario: Scenario, n_frames: int, out: str | Path, seed: int
     out = Path(out)
     if (out / "images").exists() or (out / "labels").exists():
         raise DatasetError(f"{out} already holds a data set (images/ or labels/); choose an empty folder")
+    sv = SyntheticViews(scenario, camera)  # an unknown camera fails here, before any file
     (out / "images").mkdir(parents=True)
     (out / "labels").mkdir()
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
-    sv = SyntheticViews(scenario, camera)
     rng = np.random.default_rng(seed)
     counts = {"drone": 0, "ball": 0, "decoy": 0}
     n_empty = 0

@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from aircatch.config.models import Scenario
+from aircatch.errors import WorldError
 from aircatch.geometry.occlusion import SphereView
 from aircatch.geometry.rotations import euler_to_matrix
 from aircatch.messages import CameraIntrinsics
@@ -171,9 +172,10 @@ class SyntheticViews:
         self.world = World(scenario, np.random.default_rng(0))
         self.rig = CameraRig(self.world)
         if not self.rig.names:
-            from aircatch.errors import WorldError
-
             raise WorldError(f"scenario {scenario.name!r} has no UAV camera to render")
+        if camera is not None and camera not in self.rig.names:
+            raise WorldError(f"scenario {scenario.name!r} has no UAV camera named {camera!r}; "
+                             f"have {', '.join(self.rig.names)}")
         self.camera = camera or self.rig.names[0]
         self.K = self.rig.intrinsics(self.camera)
         self.truth = SceneTruth(self.world, self.rig)

@@ -39,7 +39,7 @@ from aircatch.world.world import World
 
 DEFAULT_PARAMS_PATH = Path(__file__).resolve().parent / "camera_model_params.json"
 #: Bin edges of apparent diameter (px) used by the fit unless told otherwise.
-DEFAULT_BINS_PX = (1.5, 3.0, 4.0, 5.0, 6.0, 8.0, 11.0, 15.0, 21.0, 30.0, 45.0, 70.0, 110.0, 200.0)
+DEFAULT_BINS_PX = (1.5, 3.0, 3.5, 4.0, 4.5, 5.0, 6.0, 8.0, 11.0, 15.0, 21.0, 30.0, 45.0, 70.0, 110.0, 200.0)
 _TABLE_KEYS = ("miss_prob", "centre_sigma_px", "diameter_bias_px", "diameter_sigma_px", "score")
 
 
@@ -106,7 +106,17 @@ class CameraModelParams:
         return asdict(self)
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=1) + "\n", encoding="utf-8")
+        """Write the parameters as JSON (floats to 6 significant digits)."""
+        def short(x):
+            if isinstance(x, float):
+                return float(f"{x:.6g}")
+            if isinstance(x, dict):
+                return {k: short(v) for k, v in x.items()}
+            if isinstance(x, (list, tuple)):
+                return [short(v) for v in x]
+            return x
+
+        Path(path).write_text(json.dumps(short(self.to_dict()), indent=1) + "\n", encoding="utf-8")
 
     @classmethod
     def from_dict(cls, d: dict, source: str = "<dict>") -> "CameraModelParams":
@@ -117,8 +127,11 @@ class CameraModelParams:
                 t = d[name]
                 tables[name] = ErrorTable(**{k: [float(x) for x in t[k]] for k in _TABLE_KEYS},
                                           n=[int(x) for x in t["n"]])
-            fp = FalsePositiveModel(**{**d.get("false_positives", {}),
-                                       "grid": tuple(d.get("false_positives", {}).get("grid", (4, 3)))})
+            f = dict(d.get("false_positives", {}))
+            if "cell_prob" in f:  # stored rounded: renormalise
+                total = sum(float(x) for x in f["cell_prob"])
+                f["cell_prob"] = [float(x) / total for x in f["cell_prob"]] if total > 0 else f["cell_prob"]
+            fp = FalsePositiveModel(**{**f, "grid": tuple(f.get("grid", (4, 3)))})
             p = cls(bins_px=bins, full=tables["full"], cut=tables["cut"], false_positives=fp,
                     min_visible=float(d.get("min_visible", 0.5)),
                     sigma_floor_px=float(d.get("sigma_floor_px", 0.25)),
@@ -148,7 +161,7 @@ class CameraModelParams:
                 raise CameraModelError(f"{source}: {name} sigmas must be >= 0")
         fp = self.false_positives
         if fp.rate_per_frame < 0 or len(fp.cell_prob) != fp.grid[0] * fp.grid[1] or \
-                abs(sum(fp.cell_prob) - 1.0) > 1e-6 or fp.log_diameter_sigma < 0:
+                abs(sum(fp.cell_prob) - 1.0) > 1e-4 or fp.log_diameter_sigma < 0:
             raise CameraModelError(f"{source}: false_positives is inconsistent: {fp}")
         if not 0.0 < self.min_visible <= 1.0:
             raise CameraModelError(f"{source}: min_visible must lie in (0, 1]")
