@@ -78,9 +78,11 @@ class RunRecorder:
                     for det in view.obs.detections:
                         cv2.circle(img, (int(round(det.u)), int(round(det.v))), max(3, int(det.diameter_px / 2)),
                                    (255, 255, 0), 2)
-                    if view.track is not None:
+                    if view.track is not None and view.R_WV is not None:
+                        # The track lives in the level virtual camera: back into this image.
+                        u, v = _virtual_to_image(view)
+                        cv2.drawMarker(img, (int(u), int(v)), (0, 255, 0), cv2.MARKER_CROSS, 18, 2)
                         tr = view.track
-                        cv2.drawMarker(img, (int(tr.u), int(tr.v)), (0, 255, 0), cv2.MARKER_CROSS, 18, 2)
                         if view.estimate is not None:
                             label(img, f"r {view.estimate.range_m:.1f} m  {tr.state.value}", org=(8, 470), scale=0.6)
                 tiles.append((f"{cam} [{agent.state.value if agent.state else '-'}]", img))
@@ -101,3 +103,11 @@ class RunRecorder:
         s = result.samples
         plot_range(s["t"], {"end-effector camera": s["range_ee"], "body camera": s["range_body"]},
                    self.out / "range.png", title, capture_t=result.capture_time_s)
+
+
+def _virtual_to_image(view) -> tuple[float, float]:
+    K, tr = view.obs.intrinsics, view.track
+    ray = view.obs.R_WC.T @ view.R_WV @ np.array([(tr.u - K.cx) / K.fx, (tr.v - K.cy) / K.fy, 1.0])
+    if ray[2] <= 1e-6:
+        return -1.0, -1.0
+    return K.fx * ray[0] / ray[2] + K.cx, K.fy * ray[1] / ray[2] + K.cy

@@ -101,5 +101,8 @@ def sphere_ellipse(theta: float, alpha: float) -> tuple[float, float]:
     """Distance of the ellipse centre from the principal point and mean semi-axis, both on the
     unit-focal image plane, of a sphere seen at angle ``theta`` with angular radius ``alpha``."""
     lo, hi = np.tan(theta - alpha), np.tan(theta + alpha)
-    minor = np.sin(alpha) / np.sqrt(np.cos(theta) ** 2 - np.sin(alpha) ** 2)
+    # Outside the domain (the sphere's cone reaching 90 degrees off axis) this is NaN, which
+    # the callers check for; no warning for it.
+    with np.errstate(invalid="ignore"):
+        minor = np.sin(alpha) / np.sqrt(np.cos(theta) ** 2 - np.sin(alpha) ** 2)
     return float(0.5 * (hi + lo)), float(0.5 * (0.5 * (hi - lo) + minor))
