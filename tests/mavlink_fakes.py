@@ -91,8 +91,8 @@ class FakeAutopilot:
         self.sock.close()
 
 
-def free_base_port(n: int = 1, lo: int = 20000, hi: int = 60000) -> int:
-    """A port p with p .. p+n-1 (and p+100 .. p+100+n-1, the camera feeds) free on loopback."""
+def free_base_port(n: int = 1, lo: int = 20000, hi: int = 60000, offsets=(0, 100)) -> int:
+    """A port p with p+o .. p+o+n-1 free on loopback for each offset o (MAVLink, camera feeds...)."""
     import random
 
     rng = random.Random()
@@ -100,7 +100,7 @@ def free_base_port(n: int = 1, lo: int = 20000, hi: int = 60000) -> int:
         p = rng.randrange(lo, hi - 200)
         socks = []
         try:
-            for q in list(range(p, p + n)) + list(range(p + 100, p + 100 + n)):
+            for q in [p + o + i for o in offsets for i in range(n)]:
                 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
                 socks.append(s)
                 s.bind(("127.0.0.1", q))

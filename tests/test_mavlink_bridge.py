@@ -118,7 +118,7 @@ def test_connect_requests_streams_and_sends_heartbeats(fake):
         v.connect()
         assert v.target_system == 1
         ivals = {int(m.param1): m.param2 for m in fake.messages("COMMAND_LONG") if m.command == 511}
-        assert ivals[mm.message_id("LOCAL_POSITION_NED")] == pytest.approx(1e6 / 30)
+        assert ivals[mm.message_id("LOCAL_POSITION_NED")] == pytest.approx(1e6 / 50)
         assert mm.message_id("ATTITUDE") in ivals and mm.message_id("DISTANCE_SENSOR") in ivals
         hb = fake.messages("HEARTBEAT")
         assert hb and hb[0].type == mav.MAV_TYPE_ONBOARD_CONTROLLER and hb[0].autopilot == mav.MAV_AUTOPILOT_INVALID
@@ -301,3 +301,30 @@ def test_named_value_of_another_name_is_ignored_and_stale_values_read_open(fake)
         assert _wait(v.grab_switch)
         fake.stream = []
         assert _wait(lambda: not v.grab_switch(), timeout=1.5)
+
+
+def test_state_at_a_frame_time_is_interpolated_in_the_telemetry():
+    # Telemetry by the autopilot's clock: 1.00 s at the origin heading north, 1.02 s 0.2 m north
+    # and turned 0.2 rad clockwise, moving north at 10 m/s.
+    v = MavlinkVehicle("uav", MavlinkConfig(), origin_W=(5.0, 0.0, 0.0))
+    v.target_system, v.target_component = 1, 1
+    enc, dec = mm.parser(1, 1), mm.parser()
+
+    def feed(m):
+        for x in dec.parse_buffer(m.pack(enc)):
+            v._on_message(x)
+
+    feed(mav.MAVLink_local_position_ned_message(1000, 0.0, 0.0, -5.0, 10.0, 0.0, 0.0))
+    feed(mav.MAVLink_attitude_message(1000, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0))
+    feed(mav.MAVLink_local_position_ned_message(1020, 0.2, 0.0, -5.0, 10.0, 0.0, 0.0))
+    feed(mav.MAVLink_attitude_message(1020, 0.0, 0.0, 0.2, 0.0, 0.0, 10.0))
+    st = v.state_at_boot(1.01)
+    assert st.p_W == pytest.approx([5.0, 0.1, 5.0])
+    assert st.yaw == pytest.approx(math.pi / 2 - 0.1, abs=1e-6)
+    # past the newest sample: extrapolated with the velocity and the body rate
+    st = v.state_at_boot(1.03)
+    assert st.p_W[1] == pytest.approx(0.3) and st.yaw == pytest.approx(math.pi / 2 - 0.3, abs=1e-3)
+    assert v.boot_offset() is not None
+    # the autopilot rebooted: its clock restarts and the history with it
+    feed(mav.MAVLink_local_position_ned_message(10, 1.0, 0.0, -5.0, 0.0, 0.0, 0.0))
+    assert v.state_at_boot(0.01).p_W[1] == pytest.approx(1.0)

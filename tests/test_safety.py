@@ -158,15 +158,23 @@ def test_recovery_before_the_land_timeout_gives_the_mission_back():
     assert any("cleared" in e for _, e in s.events)
 
 
-def test_lost_input_on_the_ground_refuses_the_takeoff():
+def test_lost_input_on_the_ground_holds_the_takeoff_until_it_is_back():
     s, inner = _safe(Recorder(p=(0, 0, 0.4), mode=FlightMode.DISARMED))
     s.supervise(0.0, link_age=10.0)
     assert s.safety_state == SafetyState.NORMAL  # nothing to hold on the ground
     s.arm_and_takeoff(6.0)
-    assert inner.calls == [] and s.dropped == 1
-    s.supervise(1.0, link_age=0.1)
-    s.arm_and_takeoff(6.0)
+    assert inner.calls == []
+    s.supervise(1.0, link_age=10.0)
+    assert inner.calls == []
+    s.supervise(2.0, link_age=0.1)
     assert inner.kinds() == ["takeoff"]
+    # an abort cancels a take-off held on the ground
+    s, inner = _safe(Recorder(p=(0, 0, 0.4), mode=FlightMode.DISARMED))
+    s.supervise(0.0, camera_age=10.0)
+    s.arm_and_takeoff(6.0)
+    s.abort(1.0)
+    s.supervise(2.0, camera_age=0.0)
+    assert inner.calls == [] and s.safety_state == SafetyState.ABORTED
 
 
 def test_unwatched_inputs_never_trigger():

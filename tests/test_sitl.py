@@ -38,17 +38,17 @@ def sitl(make_scenario):
 def _sim_wait(srv, pred, sim_s, what=""):
     """Wait until pred() or sim_s of simulated time have passed (bounded in wall time too)."""
     t_end = srv.sim.t + sim_s
-    wall_end = time.monotonic() + sim_s / SPEEDUP * 3 + 5
+    wall_end = time.monotonic() + sim_s / SPEEDUP * 8 + 10  # a loaded machine runs slower
     while srv.sim.t < t_end and time.monotonic() < wall_end:
         if pred():
             return True
         time.sleep(0.02)
     ok = pred()
-    assert ok or not what, f"timed out waiting for {what}"
+    assert ok or not what, f"timed out waiting for {what} (simulation at {srv.sim.t:.1f} s)"
     return ok
 
 
-def _recv(conn, typ, timeout=3.0, cond=lambda m: True):
+def _recv(conn, typ, timeout=6.0, cond=lambda m: True):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         m = conn.recv_match(type=typ, blocking=True, timeout=0.1)

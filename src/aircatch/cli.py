@@ -290,7 +290,7 @@ def _cmd_abort(args: argparse.Namespace) -> int:
     peers = [parse_address(p) for p in (args.peer or cfg.comms.peers)]
     if not peers:
         raise AircatchError("no peers: give --peer HOST:PORT or a config with comms.peers")
-    n = send_abort(peers, cfg.comms.secret(), args.reason)
+    n = send_abort(peers, cfg.comms.secret(), args.reason, bind=parse_address(args.bind))
     print(f"abort sent to {len(peers)} peer(s), {n} datagram burst(s)")
     return 0
 
@@ -423,6 +423,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--config", default=None, help="fly config holding comms.key and comms.peers")
     s.add_argument("--peer", action="append", default=None, metavar="HOST:PORT")
     s.add_argument("--reason", default="operator abort")
+    s.add_argument("--bind", default="0.0.0.0:0", help="local address to send from (default any)")
     s.set_defaults(func=_cmd_abort)
     return p
 

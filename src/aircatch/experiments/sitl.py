@@ -457,7 +457,9 @@ class CopterEndpoint:
 
     # ------------------------------------------------------------------------------ builders
     def _boot_ms(self) -> int:
-        return int(self.sim.t * 1000) & 0xFFFFFFFF
+        """time_boot_ms of the state the vehicle reports: its estimate is measured at the start of
+        the control tick, one control period before the world's time after the step."""
+        return int(round(max(self.sim.t - self.sim.dt, 0.0) * 1000)) & 0xFFFFFFFF
 
     def _heartbeat(self):
         A = mav
@@ -769,11 +771,13 @@ class SitlServer:
 
 
 def run_sitl(scenario: Scenario, opts: SitlOptions, duration_s: float, seed: int | None = None,
-             out=sys.stderr) -> SitlResult:
-    """Run the simulator until ``duration_s`` or SIGINT/SIGTERM, then report."""
+             out=None) -> SitlResult:
+    """Run the simulator until ``duration_s`` or SIGINT/SIGTERM, then report; the endpoints and
+    the events are printed to ``out`` (stderr by default)."""
     import signal
     import threading
 
+    out = sys.stderr if out is None else out
     server = SitlServer(scenario, opts, seed)
     print(server.describe(), file=out, flush=True)
     old = {}

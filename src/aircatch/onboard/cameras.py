@@ -285,6 +285,8 @@ class OnboardBallCamera:
         self.undistort = undistort
         self.keep_image = keep_image
         self.last_frame_t = -math.inf
+        self.last_t_boot: float | None = None  # the latest frame's capture time, autopilot clock
+        self.last_pose: tuple[np.ndarray, np.ndarray] | None = None
         self.n_frames = 0
         self.n_failures = 0
 
@@ -307,6 +309,7 @@ class OnboardBallCamera:
         self.n_frames += 1
         K = f.intrinsics or self.K
         R_WC, p_W = self.mount.pose(st, self.extension())
+        self.last_t_boot, self.last_pose = f.t_boot, (R_WC, p_W)
         image = f.image
         dets, boxes = f.detections, f.drone_boxes
         if dets is None:

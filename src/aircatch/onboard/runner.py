@@ -263,6 +263,8 @@ class OnboardRunner:
                                abort_action=self.cfg.abort_action)
             self.safe, self.vehicle, self.bus, self.cams = safe, vehicle, bus, cams
             self.agent = self._agent(safe, cams, bus)
+            if not self.dry_run:
+                self._preflight(clock)
             self._loop(clock)
         except AircatchError as e:
             error = str(e)
@@ -289,6 +291,23 @@ class OnboardRunner:
             return GrabberAgent(*common, initial_guess_W=np.asarray(guess, float),
                                 wait_for_report=has_tracker and not self.dry_run)
         return TrackerAgent(*common, arena_size=(sc.arena.size_x, sc.arena.size_y))
+
+    def _preflight(self, clock) -> None:
+        """Wait until every camera has delivered a frame (and the vehicle a state): an agent
+        must not take off blind."""
+        pending = set(self.cams)
+        deadline = time.monotonic() + self.cfg.preflight_timeout_s
+        while pending:
+            if self._abort.is_set():
+                raise AircatchError(f"{self.uav.name}: aborted before take-off")
+            for n in sorted(pending):
+                if self.cams[n].observe(clock()) is not None:
+                    pending.discard(n)
+            if time.monotonic() > deadline:
+                raise AircatchError(f"{self.uav.name}: no frame from camera(s) {', '.join(sorted(pending))} "
+                                    f"within {self.cfg.preflight_timeout_s:g} s")
+            time.sleep(0.01)
+        log.info("%s: pre-flight checks passed: autopilot link, %d camera(s)", self.uav.name, len(self.cams))
 
     def _loop(self, clock) -> None:
         cfg, agent, safe, vehicle, bus = self.cfg, self.agent, self.safe, self.vehicle, self.bus

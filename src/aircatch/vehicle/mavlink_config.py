@@ -236,6 +236,8 @@ class FlyConfig(StrictModel):
     max_duration_s: Pos | None = None
     # Mission clock = wall clock x time_scale; set it to the sitl's --speedup.
     time_scale: Pos = 1.0
+    # Before the agent starts, every camera must deliver a frame within this (s, wall clock).
+    preflight_timeout_s: Pos = 20.0
     # Use the drone detector as the ball detector's second stage.
     drone_detector: bool = True
     # Where the grabber looks first (m, world) before any report; None: the target pattern's

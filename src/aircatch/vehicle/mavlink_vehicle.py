@@ -367,7 +367,9 @@ class MavlinkVehicle(Vehicle):
             if m is not None:
                 try:
                     self._on_message(m)
-                except (AttributeError, TypeError, ValueError) as e:
+                # A malformed message must cost that message only, never the reader (a dead
+                # reader is a lost link).
+                except Exception as e:  # noqa: BLE001
                     log.warning("%s: cannot use %s: %s", self.name, m.get_type(), e)
 
     def _ticker(self) -> None:
@@ -703,6 +705,8 @@ class MavlinkVehicle(Vehicle):
         with self._lock:
             self._kind = _Kind.HOLD
             self._vel_cmd = None
+            if self._phase == _Phase.CLIMBING:  # the climb is given up: holding where it is
+                self._phase = _Phase.FLYING
 
     def land(self, wait: bool = False) -> None:
         """LAND mode (9): descend and disarm on the ground."""

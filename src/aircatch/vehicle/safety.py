@@ -94,6 +94,7 @@ class SafeVehicle(Vehicle):
         self.dropped = 0
         self.clamped = 0
         self._t = 0.0
+        self._pending_takeoff: float | None = None
 
     # ------------------------------------------------------------------------------ status
     @property
@@ -150,6 +151,10 @@ class SafeVehicle(Vehicle):
             self.safety_state = SafetyState.NORMAL
             self._hold_since = None
             self._event(t, "failsafe cleared: mission resumes")
+        if self._pending_takeoff is not None and not lost and self.safety_state == SafetyState.NORMAL:
+            alt, self._pending_takeoff = self._pending_takeoff, None
+            self._event(t, "inputs back: taking off as asked")
+            self._takeoff(alt)
         return self.safety_state
 
     def abort(self, t: float, reason: str = "operator abort") -> None:
@@ -234,11 +239,19 @@ class SafeVehicle(Vehicle):
         return self.inner.mode()
 
     def arm_and_takeoff(self, altitude_m: float) -> None:
-        if self.blocked or self.active:
+        """Take off, unless an input is lost: then the take-off waits on the ground until it is
+        back (an abort or a pilot cancels it)."""
+        if self.blocked:
             self.dropped += 1
-            self._event(self._t, f"take-off refused: {self.safety_state.value}"
-                        + (f" ({', '.join(sorted(f.value for f in self.active))})" if self.active else ""))
+            self._event(self._t, f"take-off refused: {self.safety_state.value}")
             return
+        if self.active:
+            self._pending_takeoff = altitude_m
+            self._event(self._t, f"take-off held on the ground ({', '.join(sorted(f.value for f in self.active))})")
+            return
+        self._takeoff(altitude_m)
+
+    def _takeoff(self, altitude_m: float) -> None:
         alt = min(altitude_m, self.fence_max[2] - self.state().p_W[2])
         self.inner.arm_and_takeoff(alt)
 
