@@ -22,31 +22,12 @@ import numpy as np
 from aircatch.config.models import Scenario
 from aircatch.errors import WorldError
 from aircatch.geometry.occlusion import SphereView
-from aircatch.geometry.rotations import euler_to_matrix
+from aircatch.geometry.rotations import euler_to_matrix, matrix_to_quat
 from aircatch.messages import CameraIntrinsics
 from aircatch.sensors.scene_truth import DroneView, SceneTruth
 from aircatch.world.cameras import CameraRig
 from aircatch.world.target_pattern import make_pattern
 from aircatch.world.world import World
-
-
-def matrix_to_quat(R: np.ndarray) -> np.ndarray:
-    """(w, x, y, z) of a rotation matrix (Shepperd's method)."""
-    t = float(np.trace(R))
-    if t > 0:
-        s = math.sqrt(t + 1.0) * 2
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = math.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 1e-12)) * 2
-        q = [0.0, 0.0, 0.0, 0.0]
-        q[0] = (R[k, j] - R[j, k]) / s
-        q[1 + i] = 0.25 * s
-        q[1 + j] = (R[j, i] + R[i, j]) / s
-        q[1 + k] = (R[k, i] + R[i, k]) / s
-    q = np.array(q)
-    return q / np.linalg.norm(q)
 
 
 def look_rotation(forward_W: np.ndarray, roll: float = 0.0) -> np.ndarray:

@@ -6,6 +6,8 @@ loop rate on single 3-vectors, where scipy's object overhead costs more than the
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 # Camera axes (x right, y down, z forward) expressed in the body FLU frame for a camera whose
@@ -81,3 +83,22 @@ def matrix_to_euler(R: np.ndarray) -> tuple[float, float, float]:
 def wrap_angle(a: float) -> float:
     """Angle wrapped to [-pi, pi)."""
     return float((a + np.pi) % (2 * np.pi) - np.pi)
+
+
+def matrix_to_quat(R: np.ndarray) -> np.ndarray:
+    """(w, x, y, z) of a rotation matrix (Shepperd's method)."""
+    t = float(np.trace(R))
+    if t > 0:
+        s = math.sqrt(t + 1.0) * 2
+        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = math.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 1e-12)) * 2
+        q = [0.0, 0.0, 0.0, 0.0]
+        q[0] = (R[k, j] - R[j, k]) / s
+        q[1 + i] = 0.25 * s
+        q[1 + j] = (R[j, i] + R[i, j]) / s
+        q[1 + k] = (R[k, i] + R[i, k]) / s
+    q = np.array(q)
+    return q / np.linalg.norm(q)

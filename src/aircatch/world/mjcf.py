@@ -19,7 +19,7 @@ from aircatch.config.models import (AirframeConfig, CameraMount, ManipulatorConf
                                     Scenario, UavConfig)
 from aircatch.control.mass_properties import ARM_OWN_INERTIA, frame_com
 from aircatch.control.multirotor import max_rotor_thrust, rotor_layout
-from aircatch.geometry.rotations import camera_rotation, euler_to_matrix
+from aircatch.geometry.rotations import camera_rotation, euler_to_matrix, matrix_to_quat
 
 BALL = "ball"
 BALL_ATTACH = "ball_attach"
@@ -48,29 +48,10 @@ def _el(parent: ET.Element, tag: str, **attrs) -> ET.Element:
     return ET.SubElement(parent, tag, {k.rstrip("_"): _fmt(v) for k, v in attrs.items() if v is not None})
 
 
-def _quat_of(R: np.ndarray) -> np.ndarray:
-    """(w, x, y, z) of a rotation matrix (Shepperd's method)."""
-    t = np.trace(R)
-    if t > 0:
-        s = math.sqrt(t + 1.0) * 2
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = math.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k]) * 2
-        q = [0.0, 0.0, 0.0, 0.0]
-        q[0] = (R[k, j] - R[j, k]) / s
-        q[1 + i] = 0.25 * s
-        q[1 + j] = (R[j, i] + R[i, j]) / s
-        q[1 + k] = (R[k, i] + R[i, k]) / s
-    q = np.array(q)
-    return q / np.linalg.norm(q)
-
-
 def mujoco_camera_quat(R_MC: np.ndarray) -> np.ndarray:
     """Quaternion of a MuJoCo camera whose OpenCV axes in its parent frame are R_MC.  MuJoCo
     cameras look along their -z with y up, i.e. OpenCV's axes turned by pi about x."""
-    return _quat_of(R_MC @ np.diag([1.0, -1.0, -1.0]))
+    return matrix_to_quat(R_MC @ np.diag([1.0, -1.0, -1.0]))
 
 
 def _manipulator_low_point(m: ManipulatorConfig) -> float:
@@ -118,7 +99,7 @@ def _manipulator(body: ET.Element, name: str, m: ManipulatorConfig) -> ET.Elemen
         rgba=(0.1, 0.1, 0.1, 1), mass=0, contype=0, conaffinity=0, group=RACK_GROUP)
     tilt = math.radians(m.basket_tilt_deg)
     ee = _el(arm, "body", name=f"{name}_ee", pos=(m.retracted_length_m, 0, 0),
-             quat=_quat_of(euler_to_matrix(0.0, -tilt, 0.0)))
+             quat=matrix_to_quat(euler_to_matrix(0.0, -tilt, 0.0)))
     R = m.ring_inner_radius_m + m.ring_tube_radius_m
     rgba_ring = (0.9, 0.75, 0.1, 1)
     # The ring and the basket are open along the top, a slot narrower than the ball through
@@ -149,10 +130,10 @@ def _manipulator(body: ET.Element, name: str, m: ManipulatorConfig) -> ET.Elemen
         Rk = euler_to_matrix(a, 0.0, 0.0)
         _el(ee, "geom", name=f"{name}_wall{k}", type_="box",
             pos=(-m.basket_depth_m / 2, (R + 0.008) * math.cos(a), (R + 0.008) * math.sin(a)),
-            quat=_quat_of(Rk), size=(m.basket_depth_m / 2, 0.006, half_chord),
+            quat=matrix_to_quat(Rk), size=(m.basket_depth_m / 2, 0.006, half_chord),
             rgba=(0.85, 0.85, 0.9, 0.5), mass=0)
     _el(ee, "geom", name=f"{name}_base", type_="cylinder", pos=(-m.basket_depth_m, 0, 0),
-        quat=_quat_of(euler_to_matrix(0.0, math.pi / 2, 0.0)), size=(R + 0.01, 0.008),
+        quat=matrix_to_quat(euler_to_matrix(0.0, math.pi / 2, 0.0)), size=(R + 0.01, 0.008),
         rgba=(0.3, 0.3, 0.35, 1), mass=0)
     _el(ee, "site", name=f"{name}_switch", pos=(-m.basket_depth_m + 0.008, 0, 0), size=0.01)
     return ee
@@ -164,7 +145,7 @@ def _uav(world: ET.Element, actuators: ET.Element, contacts: ET.Element, u: UavC
     layout.gear_height[u.name] = h
     x, y, z = u.start_m
     body = _el(world, "body", name=u.name, pos=(x, y, z + h),
-               quat=_quat_of(euler_to_matrix(0, 0, math.radians(u.start_yaw_deg))))
+               quat=matrix_to_quat(euler_to_matrix(0, 0, math.radians(u.start_yaw_deg))))
     _el(body, "freejoint", name=f"{u.name}_free")
     frame_mass = u.airframe.mass_kg - (u.manipulator.mass_kg if u.manipulator else 0.0)
     _airframe(body, u.name, u.airframe, frame_mass, h, props_collide=True, com=frame_com(u))
@@ -200,7 +181,7 @@ def _target(world: ET.Element, actuators: ET.Element, contacts: ET.Element, sc: 
 
     p0, _ = make_pattern(tg.pattern).reference(0.0)
     body = _el(world, "body", name=tg.name, pos=p0,
-               quat=_quat_of(euler_to_matrix(0, 0, make_pattern(tg.pattern).heading)))
+               quat=matrix_to_quat(euler_to_matrix(0, 0, make_pattern(tg.pattern).heading)))
     _el(body, "freejoint", name=f"{tg.name}_free")
     _airframe(body, tg.name, tg.airframe, tg.airframe.mass_kg, 0.05, props_collide=True)
     rod = tg.rod
@@ -228,7 +209,7 @@ def _target(world: ET.Element, actuators: ET.Element, contacts: ET.Element, sc: 
 def _objects(world: ET.Element, sc: Scenario) -> None:
     for o in sc.objects:
         x, y, z = o.position_m
-        q = _quat_of(euler_to_matrix(0, 0, math.radians(o.yaw_deg)))
+        q = matrix_to_quat(euler_to_matrix(0, 0, math.radians(o.yaw_deg)))
         if o.kind == ObjectKind.DECOY_BALL:
             radius, pole = o.size_m[0], o.size_m[1]
             _el(world, "geom", name=f"{o.name}_pole", type_="cylinder", pos=(x, y, pole / 2),
