@@ -98,3 +98,40 @@ def test_real_val_folder_reads():
     f = read_yolo_folder(REAL / "val")
     assert len(f.samples) == 272 and f.n_boxes > 272
     assert all(np.all((s.boxes >= 0) & (s.boxes <= 1)) for s in f.samples)
+
+
+def test_rendered_set_ball_lines_are_not_drones(tmp_path):
+    """`aircatch dataset render` labels: class 0 drone, class 1/2 balls with three extra columns
+    (distance, visible fraction, diameter); the drone training and evaluation keep class 0 only."""
+    _image(tmp_path / "images" / "000000.jpg")
+    _image(tmp_path / "images" / "000001.jpg")
+    (tmp_path / "labels").mkdir()
+    (tmp_path / "labels" / "000000.txt").write_text(
+        "0 0.5 0.5 0.25 0.5\n1 0.2 0.2 0.1 0.1 17.5861 1.0000 6.3702\n"
+        "2 0.8 0.8 0.1 0.1 9.1 0.5 4.2\n")
+    (tmp_path / "labels" / "000001.txt").write_text("1 0.3 0.3 0.1 0.1 4.9 1.0 22.3\n")
+    f = read_yolo_folder(tmp_path)
+    assert f.n_boxes == 4
+    a, b = f.samples
+    assert a.classes.tolist() == [0, 1, 2]
+    np.testing.assert_allclose(a.boxes_xyxy(64, 48), [[24, 12, 40, 36]])
+    assert b.boxes_xyxy(64, 48).shape == (0, 4)          # a ball-only frame is a drone negative
+    np.testing.assert_allclose(b.boxes_xyxy(64, 48, class_id=1), [[16, 12, 22.4, 16.8]])
+
+    from aircatch.training.train_drone import load_training_set, load_val_set
+    cached = load_training_set([str(tmp_path)], cache_side=64, log=lambda m: None)
+    assert [len(c.boxes) for c in cached] == [1, 0]
+    val = load_val_set(str(tmp_path), 64)
+    assert [len(g) for g in val.boxes] == [1, 0]
+
+
+def test_drone_evaluation_ignores_ball_lines(tmp_path):
+    pytest.importorskip("onnxruntime")
+    from aircatch.perception.drone_detector import evaluate_drone
+
+    _image(tmp_path / "a.jpg")
+    (tmp_path / "a.txt").write_text("1 0.2 0.2 0.1 0.1 17.5 1.0 6.4\n0 0.5 0.5 0.25 0.5\n")
+    _image(tmp_path / "b.jpg")
+    (tmp_path / "b.txt").write_text("1 0.3 0.3 0.1 0.1 4.9 1.0 22.3\n")
+    assert evaluate_drone(tmp_path)["n_gt"] == 1
+    assert evaluate_drone(tmp_path, class_id=1)["n_gt"] == 2

@@ -239,6 +239,10 @@ class GrabberMissionConfig(StrictModel):
     search, track the ball with eqs. 1-3, extend the arm, drive the ring through the ball."""
 
     takeoff_altitude_m: Pos = 6.0
+    # Where the operator expects the ball (m, world) before any report: the paper's single-UAV
+    # experiments start with the target in a known area.  None: wait for a report (a tracker
+    # in the scenario) or search on the spot.
+    initial_guess_m: Vec3 | None = None
     # Stand-off behind the ball while tracking with the body camera (m): eq. 3's r_des.
     track_range_m: Pos = 3.5
     # Relative speed at which the ring goes through the ball (m/s): fast enough that the
@@ -265,8 +269,10 @@ class GrabberMissionConfig(StrictModel):
     backoff_range_m: Pos = 4.0
     # Local search when nothing is in view: yaw rate (deg/s) and time before widening (s).
     search_yaw_rate_deg_s: Pos = 30.0
-    # A report older than this is not flown to (s).
+    # A report older than this is not guided on (s) ...
     stale_report_s: Pos = 3.0
+    # ... but one up to this old is still flown towards (s).
+    transit_memory_s: Pos = 20.0
     # The ball may be out of the tracking camera's view this long before the track is given up.
     lost_timeout_s: Pos = 2.5
 
@@ -281,7 +287,7 @@ class TrackerMissionConfig(StrictModel):
     report_rate_hz: Pos = 5.0
     # Search pattern: a lawnmower over the arena with this lane spacing (m), at this speed.
     search_lane_m: Pos = 14.0
-    search_speed_mps: Pos = 4.0
+    search_speed_mps: Pos = 6.0
 
 
 class UavConfig(StrictModel):

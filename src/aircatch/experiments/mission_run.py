@@ -102,9 +102,10 @@ class MissionRun:
                     for c in u.cameras}
             common = (u, self.sim.vehicles[u.name], cams, self.bus, know, scenario.sim.guidance_rate_hz)
             if u.role == Role.GRABBER:
+                guess = u.grabber.initial_guess_m
                 self.agents[u.name] = GrabberAgent(
-                    *common, initial_guess_W=np.array(scenario.target.pattern.center_m)
-                    - np.array([0.0, 0.0, know.rod_length_m]), wait_for_report=has_tracker)
+                    *common, initial_guess_W=None if guess is None else np.array(guess),
+                    wait_for_report=has_tracker)
             else:
                 self.agents[u.name] = TrackerAgent(*common, arena_size=(scenario.arena.size_x, scenario.arena.size_y))
         self.grabber: GrabberAgent = next(a for a in self.agents.values() if isinstance(a, GrabberAgent))

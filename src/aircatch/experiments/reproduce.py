@@ -26,6 +26,7 @@ class Reproduction:
     model: dict[str, CampaignSummary]
     render: dict[str, CampaignSummary]
     ablation: CampaignSummary | None
+    with_tracker: CampaignSummary | None = None
 
     def markdown(self) -> str:
         rows = ["| experiment | paper (hardware) | aircatch, model cameras | 95% CI | median capture | "
@@ -41,9 +42,10 @@ class Reproduction:
             rows.append(f"| {name} | {k}/{n} | {m.successes}/{m.trials} ({100 * m.success_rate:.1f}%) | "
                         f"{100 * lo:.1f}-{100 * hi:.1f}% | {med} | {rr} | {coll} |")
         out = "\n".join(rows)
-        if self.ablation is not None and "collaborative" in self.model:
-            a, c = self.ablation, self.model["collaborative"]
-            out += (f"\n\nWithout the tracker (collaborative scenario, grabber alone): "
+        if self.ablation is not None and self.with_tracker is not None:
+            a, c = self.ablation, self.with_tracker
+            out += (f"\n\nWhat the tracker is worth (collaborative_far: the target 50 m away, out of "
+                    f"the grabber's camera range). Grabber alone: "
                     f"{a.successes}/{a.trials} ({100 * a.success_rate:.1f}%), median capture "
                     f"{a.median_capture_s if a.median_capture_s is None else round(a.median_capture_s, 1)} s, "
                     f"against {100 * c.success_rate:.1f}% and "
@@ -62,10 +64,13 @@ def reproduce(trials: int = 200, render_trials: int = 10, workers: int = 1, out:
             render[name] = run_campaign(sc, render_trials, workers, CameraMode.RENDER, first_seed=10_000,
                                         progress=progress)
             save_campaign(render[name], out / f"{name}-render")
-    ablation = run_campaign(without_tracker(load_scenario("collaborative")), trials, workers, CameraMode.MODEL,
-                            progress=progress)
-    save_campaign(ablation, out / "collaborative-no-tracker-model")
-    rep = Reproduction(model, render, ablation)
+    # What the tracker is worth: the target 50 m away, out of the grabber's camera range.
+    far = load_scenario("collaborative_far")
+    with_t = run_campaign(far, trials, workers, CameraMode.MODEL, progress=progress)
+    save_campaign(with_t, out / "collaborative_far-model")
+    ablation = run_campaign(without_tracker(far), trials, workers, CameraMode.MODEL, progress=progress)
+    save_campaign(ablation, out / "collaborative_far-no-tracker-model")
+    rep = Reproduction(model, render, ablation, with_t)
     out.mkdir(parents=True, exist_ok=True)
     (out / "report.md").write_text(rep.markdown())
     return rep

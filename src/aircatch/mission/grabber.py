@@ -159,7 +159,11 @@ class GrabberAgent(Agent):
             self.set_state(t, GrabberState.TRACK, "ball in view" if body.seen else "drone in view")
             return
         est = self._fresh_estimate(t)
-        goal = est[0] if est is not None else self.initial_guess
+        w = self.perception.world
+        # An estimate too old to guide on still says where to fly: the ball moves at a few
+        # m/s at most, the stand-off and the search on arrival cover the rest.
+        recent = w.initialised and w.age(t) < self.mc.transit_memory_s
+        goal = w.estimate(t)[0] if recent else self.initial_guess
         if goal is None:
             self.set_state(t, GrabberState.SEARCH, "no estimate")
             return

@@ -42,6 +42,7 @@ class TrackerAgent(Agent):
         self.cam = self.cfg.cameras[0].name
         self.route = lawnmower(*arena_size, self.tc.search_lane_m)
         self._leg = 0
+        self._route_started = False
         self._spun = 0.0
         self._seq = 0
         self._next_report = 0.0
@@ -106,6 +107,11 @@ class TrackerAgent(Agent):
             self._spun += rate * self.dt
             self.send(BodyVelocityCommand(t, np.zeros(3), rate))
             return
+        if self._leg == 0 and not self._route_started:
+            # Start the lanes at the waypoint nearest to where the turn on the spot ended.
+            near = int(np.argmin([np.hypot(*(w - st.p_W[:2])) for w in self.route]))
+            self.route = self.route[near:] + self.route[:near]
+            self._route_started = True
         goal = self.route[self._leg % len(self.route)]
         d = goal - st.p_W[:2]
         dist = float(np.hypot(*d))

@@ -6,7 +6,9 @@ Usage (one CPU thread, the command that produced the shipped model is in its JSO
         --data /work/shared/data/drones-real/train --val /work/shared/data/drones-real/val \
         --epochs 100 --imgsz 320 --seed 0 --out src/aircatch/perception/models/drone_detector.onnx
 
-``--data`` may be repeated to mix several YOLO folders (real photos, simulator renders...).
+``--data`` may be repeated to mix several YOLO folders (real photos, simulator renders...);
+only class-0 (drone) boxes are used, so the ball lines of ``aircatch dataset render`` sets are
+ignored.  ``--init CHECKPOINT`` fine-tunes from the weights of an earlier ``--checkpoint``.
 
 Method
 ------
@@ -399,6 +401,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="drone_detector.onnx", metavar="FILE",
                    help="ONNX file to write (the JSON sidecar goes next to it)")
     p.add_argument("--checkpoint", metavar="FILE", help="also save the torch weights here")
+    p.add_argument("--init", metavar="FILE",
+                   help="start from the weights of a torch checkpoint saved by --checkpoint "
+                        "(fine-tuning; its architecture replaces --width)")
     p.add_argument("--seed", type=int, default=0)
     return p
 
@@ -430,9 +435,17 @@ def main(argv: list[str] | None = None) -> int:
     val = load_val_set(args.val, args.imgsz) if args.val else None
     log(f"{len(data)} training images cached" + (f", {len(val.inputs)} val images" if val else ""))
 
-    w = args.width
-    widths = tuple(max(8, int(round(c * w / 8)) * 8) for c in (16, 32, 64, 128, 192))
-    model = DroneNet(widths=widths, neck=max(16, int(round(96 * w / 8)) * 8))
+    if args.init:
+        ckpt = torch.load(args.init, map_location="cpu", weights_only=True)
+        cfg = ckpt["config"]
+        model = DroneNet(widths=tuple(cfg["widths"]), blocks=tuple(cfg["blocks"]),
+                         neck=cfg["neck"])
+        model.load_state_dict(ckpt["model"])
+        log(f"weights initialised from {args.init}")
+    else:
+        w = args.width
+        widths = tuple(max(8, int(round(c * w / 8)) * 8) for c in (16, 32, 64, 128, 192))
+        model = DroneNet(widths=widths, neck=max(16, int(round(96 * w / 8)) * 8))
     n_params = sum(p.numel() for p in model.parameters())
     log(f"DroneNet {model.config}, {n_params} parameters")
     ema = ModelEMA(model)
@@ -514,6 +527,7 @@ def main(argv: list[str] | None = None) -> int:
         "training": {
             "command": cmd, "data": [str(Path(d)) for d in args.data],
             "n_train_images": len(data), "val": args.val, "epochs": args.epochs,
+            "init": args.init,
             "imgsz": args.imgsz, "batch": args.batch, "lr": args.lr,
             "weight_decay": args.weight_decay, "mosaic": args.mosaic, "seed": args.seed,
             "bf16_autocast": use_bf16, "threads": 1, "train_time_s": round(train_s, 1),

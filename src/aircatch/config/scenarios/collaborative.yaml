@@ -1,6 +1,7 @@
 description: >-
   The paper's collaborative experiment: a tracker UAV finds the ball and reports its position,
-  the grabber flies there and captures it; the target drone moves slowly in a straight line.
+  the grabber flies there and captures it; the target drone moves slowly in a straight line
+  about 20 m from where our UAVs take off.
 seed: 0
 sim: {duration_s: 180}
 wind: {mean_speed_mps: 3.0, direction_deg: 30}

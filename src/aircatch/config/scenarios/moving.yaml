@@ -12,6 +12,8 @@ uavs:
     start_m: [-8.0, 0.0, 0.0]
     hold_altitude_m: 6.3
     manipulator: {}
+    # The operator's prior: the target's area, as in the paper's single-UAV experiments.
+    grabber: {initial_guess_m: [8.0, 0.0, 6.4]}
     cameras:
       - {name: grabber_body, mount: body, position_m: [0.1, 0.0, 0.2]}
       - {name: grabber_ee, mount: end_effector, pitch_up_deg: -12.0}
