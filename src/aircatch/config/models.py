@@ -280,7 +280,10 @@ class GrabberMissionConfig(StrictModel):
 class TrackerMissionConfig(StrictModel):
     """The tracker's mission: explore until the ball is seen, report it, keep it in view."""
 
-    takeoff_altitude_m: Pos = 7.0
+    # The tracker searches this high and keeps above the ball by the height below, so that it
+    # never shares the grabber's altitude band (m).
+    takeoff_altitude_m: Pos = 10.0
+    height_above_ball_m: NonNeg = 3.0
     # Stand-off at which the tracker keeps the ball in view (m).
     standoff_m: Pos = 8.0
     # Ball reports to the grabber (Hz).

@@ -128,7 +128,10 @@ class TrackerAgent(Agent):
         if view is None or view.track is None or view.estimate is None or t - self._seen_t > 2.0:
             self.set_state(t, TrackerState.SEARCH, "ball lost from view")
             return
-        cmd = image_pd(image_target(view), view.obs.intrinsics, self.cfg.guidance, self.tc.standoff_m)
+        K = view.obs.intrinsics
+        # The ball held below the image centre: the tracker stays above it, out of the grabber's way.
+        aim_v = K.cy + K.fy * self.tc.height_above_ball_m / self.tc.standoff_m
+        cmd = image_pd(image_target(view), K, self.cfg.guidance, self.tc.standoff_m, aim_px=(K.cx, aim_v))
         self.send(camera_to_heading_frame(cmd, view.R_WV, st.yaw, t))
 
     def _land(self, t, st, view) -> None:

@@ -19,7 +19,7 @@ uavs:
   - name: tracker
     role: tracker
     start_m: [-30.0, 12.0, 0.0]
-    hold_altitude_m: 7.0
+    hold_altitude_m: 10.0
     airframe: {mass_kg: 1.9}
     cameras:
       - {name: tracker_cam, mount: body, position_m: [0.2, 0.0, 0.03], pitch_up_deg: 0.0}
