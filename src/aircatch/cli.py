@@ -71,7 +71,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
               f"{result.duration_s:.0f} s simulated in {result.wall_s:.0f} s")
         print(f"outputs in {out}/: summary.json trajectory.png range.png run.mcap"
               + ("" if args.no_video else " mission.mp4"))
-    return 0 if result.captured else 1
+    # A mission that did not capture is a result (its cause is in the summary), not an error.
+    return 0
 
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
