@@ -50,3 +50,17 @@ def test_bench_world_reports_figures():
     r = bench_world(seconds=1.0, render_seconds=0.3)
     assert r["uavs"] == 3 and r["cameras"] == 3
     assert r["physics_control_rtf"] > 0 and r["with_cameras_rtf"] > 0
+
+
+@pytest.mark.slow
+def test_run_command_writes_the_outputs_folder(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "static", "--seed", "2", "--no-video", "--out", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["captured"] is True and summary["cause"] == "captured"
+    for name in ("summary.json", "trajectory.png", "range.png", "run.mcap"):
+        assert (out / name).stat().st_size > 1000
+    from mcap_ros2.reader import read_ros2_messages
+
+    topics = {m.channel.topic for m in read_ros2_messages(str(out / "run.mcap"))}
+    assert {"/tf", "/grabber/pose", "/events", "/grabber/mission_state"} <= topics
