@@ -24,7 +24,8 @@ def test_each_paper_experiment_captures_the_ball_in_model_mode(name):
     assert [e for e in r.events if e.kind == EventKind.GRAB_SWITCH_CLOSED]
     if name == "collaborative":
         tracker = [s for _, s in r.mission_log["tracker"]]
-        assert any(s.startswith("track_ball") for s in tracker) and tracker[-1] == "done"
+        # The tracker ends its mission on the grabber's report (landing from its higher post).
+        assert any(s.startswith("track_ball") for s in tracker) and "land: grab reported" in tracker
         assert r.comms["delivered"] > 0
 
 
