@@ -17,6 +17,7 @@ from aircatch.config.models import UavConfig
 from aircatch.guidance.image_pd import ImageTarget
 from aircatch.messages import BodyVelocityCommand
 from aircatch.mission.comms import MessageBus
+from aircatch.perception.cascade import CascadeParams
 from aircatch.perception.ball_perception import BallPerception, CameraView
 from aircatch.sensors.ball_camera import BallCamera
 from aircatch.vehicle.interface import Vehicle
@@ -29,9 +30,9 @@ class TargetKnowledge:
 
     ball_diameter_m: float
     rod_length_m: float
-    # Width of the target drone as the drone detector's box sees it (m): a Mavic, 0.335 m
-    # diagonal.
-    drone_width_m: float = 0.335
+    # Width of the target drone as the drone detector's box sees it (m): the cascade's value
+    # (a Mavic with its propellers, over its headings), so both read the same box alike.
+    drone_width_m: float = CascadeParams.drone_width_m
 
 
 class Agent:
