@@ -118,7 +118,18 @@ def test_rendered_set_ball_lines_are_not_drones(tmp_path):
     assert b.boxes_xyxy(64, 48).shape == (0, 4)          # a ball-only frame is a drone negative
     np.testing.assert_allclose(b.boxes_xyxy(64, 48, class_id=1), [[16, 12, 22.4, 16.8]])
 
+
+def test_drone_training_keeps_drone_boxes_only(tmp_path):
+    """The trainer (optional `train` extra) caches class-0 boxes only."""
+    pytest.importorskip("torch")
     from aircatch.training.train_drone import load_training_set, load_val_set
+
+    _image(tmp_path / "images" / "000000.jpg")
+    _image(tmp_path / "images" / "000001.jpg")
+    (tmp_path / "labels").mkdir()
+    (tmp_path / "labels" / "000000.txt").write_text(
+        "0 0.5 0.5 0.25 0.5\n1 0.2 0.2 0.1 0.1 17.5861 1.0000 6.3702\n")
+    (tmp_path / "labels" / "000001.txt").write_text("1 0.3 0.3 0.1 0.1 4.9 1.0 22.3\n")
     cached = load_training_set([str(tmp_path)], cache_side=64, log=lambda m: None)
     assert [len(c.boxes) for c in cached] == [1, 0]
     val = load_val_set(str(tmp_path), 64)
