@@ -89,11 +89,13 @@ def test_grabber_flown_into_the_hanging_ball_knocks_it_off_and_lands_with_it(mak
     sim.run_for(6.0)
     p_e, _ = w.ee_pose("grabber")
     ring_offset = p_e - w.pose("grabber")[0]
-    # Ring 1.5 m behind the ball on its axis, then straight through it (truth-based alignment:
-    # this tests the contact physics, not the guidance).
+    # Ring 2.5 m behind the ball on its axis (clear of the overshoot of a 4 m position step),
+    # then straight through it (truth-based alignment: this tests the contact physics, not the
+    # guidance).
     goal = w.ball_position() - ring_offset
-    g.send_position(PositionCommand(sim.t, goal - np.array([1.5, 0.0, 0.0]), yaw=0.0))
+    g.send_position(PositionCommand(sim.t, goal - np.array([2.5, 0.0, 0.0]), yaw=0.0))
     sim.run_for(8.0)
+    assert w.ball_attached, "the run-in must start with the ball on its rod"
 
     released_at = []
 
@@ -122,3 +124,22 @@ def test_grabber_flown_into_the_hanging_ball_knocks_it_off_and_lands_with_it(mak
     g.land()
     sim.run_for(15.0)
     assert g.mode().value == "landed" and w.grab_switch("grabber")
+
+
+def test_ball_in_basket_is_judged_by_where_the_ball_lies_not_by_the_switch(make_scenario):
+    """The mission's verdict: a ball resting 12 cm in front of the base (switch open) is caught;
+    one ahead of the ring, or beside it, is not; an attached ball never is."""
+    sim = Simulation(make_scenario())
+    w = sim.world
+    assert not w.ball_in_basket("grabber")                # still on its rod
+    sim, _ = _hovering_grabber(make_scenario)
+    w = sim.world
+    p_e, R_e = w.ee_pose("grabber")
+    depth = sim.scenario.uavs[0].manipulator.basket_depth_m
+    for along, side, caught in [(-depth + 0.09 + 0.12, 0.0, True), (0.2, 0.0, False),
+                                (-0.15, 0.3, False)]:
+        w.set_ball_motion(p_e + R_e[:, 0] * along + R_e[:, 1] * side, np.zeros(3))
+        sim.step()
+        assert w.ball_in_basket("grabber") is caught, (along, side)
+        if caught:
+            assert not w.grab_switch("grabber")

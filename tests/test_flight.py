@@ -120,3 +120,44 @@ def test_non_finite_commands_are_refused(make_scenario):
         g.arm_and_takeoff(float("nan"))
     with pytest.raises(InvalidStateError):
         sim.world.set_rotor_thrusts("grabber", [1.0, 1.0, float("inf"), 1.0])
+
+
+def test_rate_integrator_holds_while_the_torque_is_clipped():
+    """Anti-windup in the rate loop (as ArduCopter's AC_PID under a motor limit): a rate error
+    the rotors cannot answer must not charge the integrator, or unwinding it later throws the
+    vehicle the other way."""
+    from aircatch.config.models import AirframeConfig, AutopilotConfig
+    from aircatch.control.multirotor import ControlTarget, MultirotorController
+
+    c = MultirotorController(AirframeConfig(), AutopilotConfig(), 0.01)
+    level = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    hover = ControlTarget(v_W=(0.0, 0.0, 0.0), yaw=0.0)
+    for _ in range(20):          # a small rate error: the integrator moves
+        c.update(hover, (0, 0, 5), (0, 0, 0), level, (0.0, 0.02, 0.0))
+    small = c.i_rate[1]
+    assert small != 0.0
+    for _ in range(50):          # pitching at 10 rad/s: the pitch torque is at its clip
+        c.update(hover, (0, 0, 5), (0, 0, 0), level, (0.0, 10.0, 0.0))
+    assert c.i_rate[1] == small
+
+
+@pytest.mark.slow
+def test_grabber_with_its_arm_out_stays_within_its_tilt_limit_through_a_mission():
+    """Collaborative seed 38 flies a long arm-out track while yawing in gusty wind: with a stiff
+    attitude loop and a winding rate integrator the grabber fell into a torque-saturated pitch
+    oscillation that grew past 60 degrees and tumbled it to the ground."""
+    from aircatch.config.loader import load_scenario
+    from aircatch.experiments.mission_run import CameraMode, MissionRun
+
+    run = MissionRun(load_scenario("collaborative"), 38, CameraMode.MODEL)
+    limit = next(u for u in run.scenario.uavs if u.name == run.grabber.name).autopilot.max_tilt_deg
+    worst = 0.0
+    try:
+        while not run.finished:
+            run.step()
+            R = run.sim.world.body_state(run.grabber.name).R
+            worst = max(worst, math.degrees(math.acos(max(-1.0, min(1.0, R[8])))))
+    finally:
+        run.close()
+    assert worst < limit + 5.0
+    assert run.result(0.0).captured

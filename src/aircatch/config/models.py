@@ -130,8 +130,10 @@ class AutopilotConfig(StrictModel):
     # ArduCopter PSC_JERK_XY default.
     jerk_xy_max_mps3: Pos = 5.0
     accel_z_max_mps2: Pos = 4.0
-    # Attitude P (1/s): body-rate demand per radian of attitude error.
-    angle_p: Pos = 8.0
+    # Attitude P (1/s): body-rate demand per radian of attitude error; ArduCopter's
+    # ATC_ANG_RLL_P / ATC_ANG_PIT_P default.  A stiffer 8 drove the grabber, arm out and
+    # yawing, into a torque-saturated pitch limit cycle that grew until it tumbled.
+    angle_p: Pos = 4.5
     yaw_p: Pos = 3.0
     # Rate loop in angular acceleration per rate error (1/s) and per rate-error derivative (-);
     # the torque is the inertia times that, so one tuning fits airframes of any size.

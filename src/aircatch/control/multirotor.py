@@ -219,10 +219,15 @@ class MultirotorController:
         lim = ap.rate_rp_imax
         irx = min(lim, max(-lim, self.i_rate[0] + ap.rate_rp_i * erx * dt))
         iry = min(lim, max(-lim, self.i_rate[1] + ap.rate_rp_i * ery * dt))
-        self.i_rate = (irx, iry)
         J, tm = self.J, self.tau_max
-        tx = _clip(J[0] * (ap.rate_rp_p * erx + irx + kdr * (erx - prx)), 0.8 * tm[0])
-        ty = _clip(J[1] * (ap.rate_rp_p * ery + iry + kdr * (ery - pry)), 0.8 * tm[1])
+        tx_raw = J[0] * (ap.rate_rp_p * erx + irx + kdr * (erx - prx))
+        ty_raw = J[1] * (ap.rate_rp_p * ery + iry + kdr * (ery - pry))
+        tx, ty = _clip(tx_raw, 0.8 * tm[0]), _clip(ty_raw, 0.8 * tm[1])
+        # Anti-windup: an axis whose torque is clipped keeps its integrator (ArduCopter's
+        # AC_PID stops integrating while the motors report a limit).  Integrating through the
+        # clip winds the integrator far past any torque the rotors can give, and unwinding it
+        # drives a growing pitch oscillation on the heavy, arm-out grabber.
+        self.i_rate = (irx if tx == tx_raw else self.i_rate[0], iry if ty == ty_raw else self.i_rate[1])
         tz = _clip(J[2] * ap.rate_yaw_p * (wz_d - omega[2]), 0.8 * tm[2])
         return self._mix(thrust, tx, ty, tz)
 

@@ -150,7 +150,7 @@ class MissionRun:
 
     def result(self, wall_s: float, error: str | None = None) -> MissionResult:
         w, g = self.sim.world, self.grabber
-        in_basket = (not w.ball_attached) and w.grab_switch(g.name)
+        in_basket = w.ball_in_basket(g.name)
         if error is not None:
             cause = Cause.ERROR
         elif self.collided():

@@ -755,7 +755,7 @@ class SitlServer:
         in_basket = {}
         for u in self.scenario.uavs:
             if u.manipulator is not None:
-                in_basket[u.name] = (not w.ball_attached) and w.grab_switch(u.name)
+                in_basket[u.name] = w.ball_in_basket(u.name)
         pos = {n: [round(float(x), 3) for x in w.body_state(n).p] for n in w.uav_names}
         return SitlResult(self.scenario.name, self.sim.t, wall_s, self.sim.t / wall_s if wall_s > 0 else 0.0,
                           bool(w.ball_attached), in_basket, list(w.events), pos,

@@ -211,6 +211,21 @@ class World:
         gap = b[0] - r - base
         return bool(-0.01 <= gap <= cfg.switch_gap_m and math.hypot(b[1], b[2]) <= cfg.ring_inner_radius_m)
 
+    def ball_in_basket(self, name: str) -> bool:
+        """Ground truth: the ball is off its rod and its centre lies inside the basket (behind
+        the ring's plane, in front of the base, within the ring).  The switches only see a
+        ball that rests against the base; one jolted a few centimetres forward on landing is
+        still caught."""
+        arm = self._arm.get(name)
+        if arm is None:
+            raise WorldError(f"UAV {name!r} has no basket")
+        if self.ball_attached:
+            return False
+        cfg = arm["cfg"]
+        p_e, R_e = self.ee_pose(name)
+        b = R_e.T @ (self.ball_position() - p_e)
+        return bool(-cfg.basket_depth_m <= b[0] <= 0.0 and math.hypot(b[1], b[2]) <= cfg.ring_inner_radius_m)
+
     def lidar_range(self, name: str) -> float:
         """Distance (m) along the body's -z axis to the first thing below, inf if none."""
         s = self.body_state(name)
