@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/aircatch run collaborative --camera model --out runs/demo
+	$(BIN)/aircatch run collaborative --camera render --out runs/demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

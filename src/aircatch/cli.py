@@ -100,7 +100,8 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from aircatch.experiments.reproduce import reproduce
 
-    rep = reproduce(args.trials, args.render_trials, args.workers, Path(args.out), progress=True)
+    rep = reproduce(args.trials, args.render_trials, args.workers, Path(args.out), progress=True,
+                    ablation_trials=args.ablation_trials)
     print(rep.markdown())
     print(f"report written to {args.out}/report.md")
     return 0
@@ -340,6 +341,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("reproduce", help="the paper's three experiments as campaigns, with a report")
     s.add_argument("--trials", type=int, default=200)
     s.add_argument("--render-trials", type=int, default=10)
+    s.add_argument("--ablation-trials", type=int, default=None,
+                   help="trials of each collaborative_far campaign (default: --trials)")
     s.add_argument("--workers", type=int, default=1)
     s.add_argument("--out", default="runs/reproduce")
     s.set_defaults(func=_cmd_reproduce)

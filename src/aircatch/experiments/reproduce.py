@@ -48,13 +48,16 @@ class Reproduction:
                     f"the grabber's camera range). Grabber alone: "
                     f"{a.successes}/{a.trials} ({100 * a.success_rate:.1f}%), median capture "
                     f"{a.median_capture_s if a.median_capture_s is None else round(a.median_capture_s, 1)} s, "
-                    f"against {100 * c.success_rate:.1f}% and "
+                    f"against {c.successes}/{c.trials} ({100 * c.success_rate:.1f}%) and "
                     f"{c.median_capture_s if c.median_capture_s is None else round(c.median_capture_s, 1)} s with it.")
         return out + "\n"
 
 
 def reproduce(trials: int = 200, render_trials: int = 10, workers: int = 1, out: Path = Path("runs/reproduce"),
-              progress: bool = True) -> Reproduction:
+              progress: bool = True, ablation_trials: int | None = None) -> Reproduction:
+    """Run the experiments; ``ablation_trials`` (default: ``trials``) sizes the two
+    collaborative_far campaigns, whose missions last longest."""
+    n_far = trials if ablation_trials is None else ablation_trials
     model, render = {}, {}
     for name in PAPER:
         sc = load_scenario(name)
@@ -66,9 +69,9 @@ def reproduce(trials: int = 200, render_trials: int = 10, workers: int = 1, out:
             save_campaign(render[name], out / f"{name}-render")
     # What the tracker is worth: the target 50 m away, out of the grabber's camera range.
     far = load_scenario("collaborative_far")
-    with_t = run_campaign(far, trials, workers, CameraMode.MODEL, progress=progress)
+    with_t = run_campaign(far, n_far, workers, CameraMode.MODEL, progress=progress)
     save_campaign(with_t, out / "collaborative_far-model")
-    ablation = run_campaign(without_tracker(far), trials, workers, CameraMode.MODEL, progress=progress)
+    ablation = run_campaign(without_tracker(far), n_far, workers, CameraMode.MODEL, progress=progress)
     save_campaign(ablation, out / "collaborative_far-no-tracker-model")
     rep = Reproduction(model, render, ablation, with_t)
     out.mkdir(parents=True, exist_ok=True)
