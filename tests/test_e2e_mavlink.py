@@ -7,7 +7,6 @@ import signal
 import subprocess
 import sys
 import time
-import warnings
 
 import pytest
 import yaml
@@ -85,14 +84,11 @@ def test_collaborative_capture_with_agent_processes(tmp_path):
     assert tracker["comms"]["sent"] > 20 and grabber["comms"]["delivered"] > 20
     for r in (grabber, tracker):
         assert r["comms"]["rejected_forged"] == 0 and r["comms"]["rejected_replayed"] == 0
-    # The capture is not yet reliable over the link (see the report); when the grabber says it
-    # caught the ball, the simulated world must agree, and the tracker must have heard it.
-    if grabber["outcome"] == "captured":
-        assert grabber["ok"] and grabber["mission_state"] == "done", log_hint
-        assert sim["ball_in_basket"]["grabber"] and not sim["ball_attached"]
-        assert tracker["ok"] and "land" in states["tracker"]
-        assert any(e["kind"] == "grab_switch_closed" for e in sim["events"])
-    else:
-        assert not sim["ball_in_basket"].get("grabber", False) or sim["ball_attached"]
-        warnings.warn(f"no capture over MAVLink this run: {grabber['outcome']}; grabber states {states['grabber']}")
+    # The capture: the grabber says it caught the ball, the simulated world agrees, and the
+    # tracker heard it and landed.
+    assert grabber["outcome"] == "captured", (grabber["outcome"], states["grabber"], log_hint)
+    assert grabber["ok"] and grabber["mission_state"] == "done", log_hint
+    assert sim["ball_in_basket"]["grabber"] and not sim["ball_attached"]
+    assert tracker["ok"] and "land" in states["tracker"]
+    assert any(e["kind"] == "grab_switch_closed" for e in sim["events"])
     assert not any(e["kind"] == "collision" for e in sim["events"])
