@@ -112,6 +112,22 @@ def test_position_target_is_reached_and_land_disarms(make_scenario):
     assert len(touchdown) == 1 and touchdown[0].subject == "grabber"
 
 
+def test_a_distant_position_target_is_flown_to_without_overshoot(make_scenario):
+    """Like AC_PosControl, the vehicle slows in time for a point 20 m away: it passes it by at
+    most half a metre (a transit that overshoots flies into what it was told to stop short of)."""
+    sim, g = _airborne(make_scenario())
+    goal = np.array([20.0, 0.0, 5.0])
+    g.send_position(PositionCommand(sim.t, goal, yaw=0.0))
+    furthest, fastest = -np.inf, 0.0
+    for _ in range(150):
+        sim.run_for(0.1)
+        st = g.state()
+        furthest, fastest = max(furthest, st.p_W[0]), max(fastest, float(np.linalg.norm(st.v_W[:2])))
+    assert fastest > 5.0                       # it does cruise, not creep
+    assert furthest - goal[0] < 0.5
+    assert np.linalg.norm(g.state().p_W - goal) < 0.15
+
+
 def test_non_finite_commands_are_refused(make_scenario):
     sim, g = _airborne(make_scenario(), settle=1.0)
     with pytest.raises(InvalidStateError):

@@ -92,3 +92,19 @@ def test_wilson_interval_matches_known_values():
     assert hi == pytest.approx(1.0) and lo == pytest.approx(0.9812, abs=0.001)
     assert wilson_interval(0, 0) == (0.0, 1.0)
     assert np.isclose(sum(wilson_interval(50, 100)), 1.0)
+
+
+def test_a_ball_that_falls_to_the_ground_ends_the_run_as_lost_before_any_attempt():
+    """The referee stops a run once nothing can catch the ball any more, and says why."""
+    run = MissionRun(load_scenario("static"), seed=0, camera=CameraMode.MODEL)
+    try:
+        while run.t < 1.0:
+            run.step()
+        run.sim.world.release_ball()          # the attachment fails on its own
+        while not run.finished:
+            run.step()
+    finally:
+        run.close()
+    r = run.result(0.0)
+    assert run.t < 5.0 and not r.captured and r.attempts == 0
+    assert r.cause == "knocked_off_before_an_attempt"

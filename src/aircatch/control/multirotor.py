@@ -106,8 +106,17 @@ class MultirotorController:
         ap = self.ap
         vx, vy, vz = target.v_W
         if target.p_W is not None:
-            vx += ap.pos_xy_p * (target.p_W[0] - p[0])
-            vy += ap.pos_xy_p * (target.p_W[1] - p[1])
+            # AC_PosControl's sqrt controller: P near the target, and far from it the speed from
+            # which the vehicle can still stop there.  A plain P term asks for top speed until a
+            # few metres out, and the acceleration-limited velocity shaping then overshoots the
+            # point by many metres.  Braking at 0.4 of the acceleration limit leaves room for the
+            # jerk ramp (PSC_JERK_XY) to build up the deceleration.
+            ex, ey = target.p_W[0] - p[0], target.p_W[1] - p[1]
+            e = math.hypot(ex, ey)
+            if e > 1e-9:
+                sp = _sqrt_controller(e, ap.pos_xy_p, 0.4 * ap.accel_xy_max_mps2)
+                vx += sp * ex / e
+                vy += sp * ey / e
             vz += ap.pos_z_p * (target.p_W[2] - p[2])
         sp = math.hypot(vx, vy)
         if sp > ap.max_speed_xy_mps:

@@ -42,6 +42,8 @@ class Cause(enum.Enum):
     MISSED = "missed_in_terminal_phase"
     DROPPED = "dropped_after_grab"
     COLLISION = "collision"
+    # The ball came off its rod and fell before any run-in at it.
+    KNOCKED = "knocked_off_before_an_attempt"
     TIMEOUT = "time_out"
     # The run itself failed (physics diverged, a broken part): a clear outcome, not a crash.
     ERROR = "error"
@@ -145,8 +147,16 @@ class MissionRun:
         self.samples["t"].append(t)
         self.samples["range_ee"].append(ee.estimate.range_m if ee and ee.seen else math.nan)
         self.samples["range_body"].append(body.estimate.range_m if body and body.seen else math.nan)
-        if self.grabber.done or self.collided() or t >= self.scenario.sim.duration_s:
+        if self.grabber.done or self.collided() or t >= self.scenario.sim.duration_s or self.ball_fell():
             self.finished = True
+
+    def ball_fell(self) -> bool:
+        """The referee's view: the ball is off its rod, in no basket, and down on the ground;
+        nothing can catch it any more."""
+        w = self.sim.world
+        if w.ball_attached or w.ball_in_basket(self.grabber.name):
+            return False
+        return bool(w.ball_position()[2] < self.scenario.target.rod.ball_diameter_m)
 
     def result(self, wall_s: float, error: str | None = None) -> MissionResult:
         w, g = self.sim.world, self.grabber
@@ -155,6 +165,12 @@ class MissionRun:
             cause = Cause.ERROR
         elif self.collided():
             cause = Cause.COLLISION
+        elif self.ball_fell():
+            # Knocked off the rod but not caught (or caught and lost again).
+            if g.outcome == GrabberOutcome.CAPTURED:
+                cause = Cause.DROPPED
+            else:
+                cause = Cause.MISSED if g.attempts else Cause.KNOCKED
         elif g.outcome == GrabberOutcome.CAPTURED:
             cause = Cause.CAPTURED if in_basket else Cause.DROPPED
         elif g.outcome is None:

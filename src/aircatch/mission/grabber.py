@@ -178,7 +178,10 @@ class GrabberAgent(Agent):
             p = st.p_W.copy()
         p[2] = goal[2] - self.body_cam_height
         self.vehicle.send_position(PositionCommand(t, p, yaw=yaw))
-        if horiz <= stand + 0.5 and est is None:
+        # Arrived means there and stopped: searching hands over to velocity commands, and a
+        # vehicle still at transit speed would brake through the spot (and the ball).
+        arrived = horiz <= stand + 0.5 and math.hypot(st.v_W[0], st.v_W[1]) < 0.5
+        if arrived and est is None:
             self.set_state(t, GrabberState.SEARCH, "at the expected spot, nothing in view")
 
     def _search(self, t, st, body, ee) -> None:
