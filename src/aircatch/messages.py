@@ -9,6 +9,7 @@ forward, y left, z up), camera ``C`` is OpenCV's (x right, y down, z along the o
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,7 +19,10 @@ from aircatch.errors import InvalidStateError
 
 def _finite(name: str, *arrays: np.ndarray | float) -> None:
     for a in arrays:
-        if not np.all(np.isfinite(a)):
+        # math.isfinite for scalars: numpy's ufunc on a single float costs about 3 us, and
+        # every message a vehicle or guidance loop sends is checked.
+        ok = math.isfinite(a) if isinstance(a, (int, float)) else np.isfinite(a).all()
+        if not ok:
             raise InvalidStateError(f"{name} holds a non-finite value: {a!r}")
 
 

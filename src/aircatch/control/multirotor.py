@@ -6,7 +6,9 @@ thrust vector and attitude (tilt limited to ``max_tilt``) -> body rates (geometr
 Lee et al. 2010) -> torques (rate P-D) -> rotor thrusts (X-quad mixer).
 
 Written with plain floats and tuples instead of numpy: at 100 Hz for four vehicles the per-call
-overhead of numpy on 3-vectors would cost more than the physics.
+overhead of numpy on 3-vectors would cost more than the physics.  For the same reason limits use
+:func:`_clamp` (a conditional expression) rather than ``min(hi, max(lo, x))``: the two builtin
+calls cost about ten times as much, and the controller clamps some thirty values per tick.
 """
 
 from __future__ import annotations
@@ -112,7 +114,7 @@ class MultirotorController:
         sp = math.hypot(vx, vy)
         if sp > ap.max_speed_xy_mps:
             vx, vy = vx * ap.max_speed_xy_mps / sp, vy * ap.max_speed_xy_mps / sp
-        vz = max(-ap.max_speed_z_mps, min(ap.max_speed_z_mps, vz))
+        vz = _clamp(vz, -ap.max_speed_z_mps, ap.max_speed_z_mps)
         return vx, vy, vz
 
     def update(self, target: ControlTarget, p, v, R, omega) -> tuple[float, float, float, float]:
@@ -156,16 +158,16 @@ class MultirotorController:
         dvx, dvy = asx * dt, asy * dt
 
         # Vertical: the target ramps at the vertical acceleration limit.
-        az_ff = max(-ap.accel_z_max_mps2, min(ap.accel_z_max_mps2, (vz_t - self.vz_shaped) / dt))
+        az_ff = _clamp((vz_t - self.vz_shaped) / dt, -ap.accel_z_max_mps2, ap.accel_z_max_mps2)
         self.vz_shaped += az_ff * dt
 
         # Velocity PID -> acceleration (m/s^2), world frame, with the shaped targets'
         # derivatives as feed-forward.
         ex, ey, ez = vs[0] - v[0], vs[1] - v[1], self.vz_shaped - v[2]
         imax = ap.vel_xy_imax_mps2
-        ix = min(imax, max(-imax, self.i_xy[0] + ap.vel_xy_i * ex * dt))
-        iy = min(imax, max(-imax, self.i_xy[1] + ap.vel_xy_i * ey * dt))
-        self.i_z = min(4.0, max(-4.0, self.i_z + ap.vel_z_i * ez * dt))
+        ix = _clamp(self.i_xy[0] + ap.vel_xy_i * ex * dt, -imax, imax)
+        iy = _clamp(self.i_xy[1] + ap.vel_xy_i * ey * dt, -imax, imax)
+        self.i_z = _clamp(self.i_z + ap.vel_z_i * ez * dt, -4.0, 4.0)
         pex, pey = self.prev_err_xy
         self.prev_err_xy = (ex, ey)
         kd = ap.vel_xy_d / dt
@@ -205,8 +207,8 @@ class MultirotorController:
         wx_d = _sqrt_controller(-0.5 * (e21 - e12), ap.angle_p, am[0])
         wy_d = _sqrt_controller(-0.5 * (e02 - e20), ap.angle_p, am[1])
         wmax = self.yaw_rate_max
-        wz_d = min(wmax, max(-wmax, _sqrt_controller(-0.5 * (e10 - e01), ap.yaw_p, am[2])
-                             + target.yaw_rate_ff))
+        wz_d = _clamp(_sqrt_controller(-0.5 * (e10 - e01), ap.yaw_p, am[2]) + target.yaw_rate_ff,
+                      -wmax, wmax)
 
         # Rate loop: angular acceleration demand alpha = kp e + kd de/dt, torque = J alpha, so
         # the gains are independent of the airframe's inertia.
@@ -217,8 +219,8 @@ class MultirotorController:
         # The integrator holds the torque of a centre of mass off the rotor plane's centre (the
         # grabber's arm), as ArduCopter's ATC_RAT_*_I does.
         lim = ap.rate_rp_imax
-        irx = min(lim, max(-lim, self.i_rate[0] + ap.rate_rp_i * erx * dt))
-        iry = min(lim, max(-lim, self.i_rate[1] + ap.rate_rp_i * ery * dt))
+        irx = _clamp(self.i_rate[0] + ap.rate_rp_i * erx * dt, -lim, lim)
+        iry = _clamp(self.i_rate[1] + ap.rate_rp_i * ery * dt, -lim, lim)
         J, tm = self.J, self.tau_max
         tx_raw = J[0] * (ap.rate_rp_p * erx + irx + kdr * (erx - prx))
         ty_raw = J[1] * (ap.rate_rp_p * ery + iry + kdr * (ery - pry))
@@ -232,15 +234,26 @@ class MultirotorController:
         return self._mix(thrust, tx, ty, tz)
 
     def _mix(self, T: float, tx: float, ty: float, tz: float) -> tuple[float, float, float, float]:
-        M, tmax = self.M, self.t_max
-        f = [a * T + b * tx + c * ty + d * tz for a, b, c, d in M]
+        (a0, b0, c0, d0), (a1, b1, c1, d1), (a2, b2, c2, d2), (a3, b3, c3, d3) = self.M
+        tmax = self.t_max
+        f0 = a0 * T + b0 * tx + c0 * ty + d0 * tz
+        f1 = a1 * T + b1 * tx + c1 * ty + d1 * tz
+        f2 = a2 * T + b2 * tx + c2 * ty + d2 * tz
+        f3 = a3 * T + b3 * tx + c3 * ty + d3 * tz
         # Keep attitude authority at saturation: shift the collective before clipping, and give
         # up yaw first (as ArduCopter's motor mixer does).
-        hi, lo = max(f), min(f)
+        hi = max(f0, f1, f2, f3)
         if hi > tmax:
-            shift = min(hi - tmax, max(0.0, lo))
-            f = [x - shift for x in f]
-        return tuple(min(tmax, max(0.0, x)) for x in f)
+            shift = min(hi - tmax, max(0.0, min(f0, f1, f2, f3)))
+            f0, f1, f2, f3 = f0 - shift, f1 - shift, f2 - shift, f3 - shift
+        return (_clamp(f0, 0.0, tmax), _clamp(f1, 0.0, tmax), _clamp(f2, 0.0, tmax),
+                _clamp(f3, 0.0, tmax))
+
+
+def _clamp(x: float, lo: float, hi: float) -> float:
+    """``min(hi, max(lo, x))`` with the builtins' exact results, NaN included (it gives lo)."""
+    x = x if x > lo else lo
+    return x if x < hi else hi
 
 
 def _clip(x: float, lim: float) -> float:

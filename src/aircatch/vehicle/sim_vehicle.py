@@ -29,22 +29,26 @@ class SimVehicle(Vehicle):
         self._sensor = OwnStateSensor(cfg.sensors, rng)
         self._lidar = Lidar(cfg.sensors, rng)
         self._est = None
+        self._R_est: tuple[float, ...] = ()
+        self._yaw_est = 0.0
         self._measure()
 
     def _measure(self) -> None:
         s = self.world.body_state(self.name)
         self._est = self._sensor.measure(s.p, s.v, s.q, s.omega)
+        q = self._est[2]
+        # A noise-free sensor hands the true quaternion through: its matrix is already known.
+        self._R_est = s.R if q is s.q else quat_to_rows(q)
+        self._yaw_est = math.atan2(self._R_est[3], self._R_est[0])
 
     def _yaw(self) -> float:
-        R = quat_to_rows(self._est[2])
-        return math.atan2(R[3], R[0])
+        return self._yaw_est
 
     def control_tick(self) -> None:
         self._measure()
-        p, v, q, omega = self._est
-        R = quat_to_rows(q)
-        yaw = math.atan2(R[3], R[0])
-        self.world.set_rotor_thrusts(self.name, self.autopilot.update(self.world.t, p, v, R, omega, yaw))
+        p, v, _, omega = self._est
+        thrusts = self.autopilot.update(self.world.t, p, v, self._R_est, omega, self._yaw_est)
+        self.world.set_rotor_thrusts(self.name, thrusts)
 
     # ------------------------------------------------------------------- Vehicle interface
     def state(self) -> VehicleState:

@@ -9,7 +9,7 @@ calls act over the whole period, as a flight controller's outputs do.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -29,9 +29,10 @@ _GROUND, _OBJECT, _TARGET, _ROD, _BALL = 0, 1, 2, 3, 4
 _FIRST_UAV = 5
 
 
-@dataclass(frozen=True)
-class BodyState:
-    """Kinematic state of a free body as plain floats (the autopilot's fast path).
+class BodyState(NamedTuple):
+    """Kinematic state of a free body as plain floats (the autopilot's fast path); immutable.
+    A named tuple rather than a frozen dataclass: it is built several times per control tick,
+    and a frozen dataclass's ``__init__`` costs about three times as much.
 
     ``p`` world position (m), ``v`` world velocity (m/s), ``R`` R_WB row-major (9,), ``omega``
     body-frame angular rates (rad/s), ``q`` quaternion (w, x, y, z).
@@ -66,16 +67,25 @@ class World:
         self._air_every = int(round(scenario.sim.control_rate_hz / scenario.sim.air_rate_hz))
         self._tick = 0
         self.uav_names = tuple(u.name for u in scenario.uavs)
-        self._uav_cfg = {u.name: u for u in scenario.uavs}
         self.target_name = scenario.target.name
         self._free = {}
+        # Views of each free body's qpos (7) and qvel (6) rows: MjData's arrays never move, and a
+        # view's tolist() is several times cheaper than slicing the whole array per read.
+        self._qpos_qvel: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         for name in self.uav_names + (self.target_name, BALL):
             jid = self._id(mujoco.mjtObj.mjOBJ_JOINT, f"{name}_free")
-            self._free[name] = (int(m.jnt_qposadr[jid]), int(m.jnt_dofadr[jid]),
-                                self._id(mujoco.mjtObj.mjOBJ_BODY, name))
+            qa, va = int(m.jnt_qposadr[jid]), int(m.jnt_dofadr[jid])
+            self._free[name] = (qa, va, self._id(mujoco.mjtObj.mjOBJ_BODY, name))
+            self._qpos_qvel[name] = (self.data.qpos[qa:qa + 7], self.data.qvel[va:va + 6])
         self._motors = {name: np.array([self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, f"{name}_motor{i}")
                                         for i in range(4)])
                         for name in self.uav_names + (self.target_name,)}
+        # The rotor commands as views of ctrl, written once per control tick per vehicle.
+        self._rotor_ctrl: dict[str, np.ndarray] = {}
+        for name, ids in self._motors.items():
+            if not np.array_equal(ids, ids[0] + np.arange(4)):
+                raise WorldError(f"the motors of {name} are not consecutive actuators: {ids.tolist()}")
+            self._rotor_ctrl[name] = self.data.ctrl[ids[0]:ids[0] + 4]
         self._arm = {}
         for u in scenario.uavs:
             if u.manipulator is not None:
@@ -95,6 +105,11 @@ class World:
         # One turbulence stream per airframe; the rod and ball share the target's.
         self._wind = WindField(scenario.wind, len(self.uav_names) + 1, self.dt_control, rng)
         self._air_W = np.tile(self._wind.mean_W, (len(self.uav_names) + 1, 1))
+        # (name, body id, drag coefficients) of each airframe, in the wind field's body order.
+        self._airframes = [(u.name, self._free[u.name][2], u.airframe.drag_coefficient)
+                           for u in scenario.uavs]
+        self._airframes.append((tg.name, self._free[tg.name][2], tg.airframe.drag_coefficient))
+        self._rod_vel = np.zeros(6)
 
         self.events: list[Event] = []
         mujoco.mj_forward(m, self.data)
@@ -145,11 +160,11 @@ class World:
     def body_state(self, name: str) -> BodyState:
         """State of a free body: a UAV, the target drone or the ball."""
         try:
-            qa, va, _ = self._free[name]
+            qpos, qvel = self._qpos_qvel[name]
         except KeyError:
             raise WorldError(f"no free body named {name!r}; have {sorted(self._free)}") from None
-        qp = self.data.qpos[qa:qa + 7].tolist()
-        qv = self.data.qvel[va:va + 6].tolist()
+        qp = qpos.tolist()
+        qv = qvel.tolist()
         q = tuple(qp[3:])
         return BodyState(tuple(qp[:3]), tuple(qv[:3]), q, quat_to_rows(q), tuple(qv[3:]))
 
@@ -172,11 +187,12 @@ class World:
 
     def set_rotor_thrusts(self, name: str, thrusts) -> None:
         """Command the four rotors of UAV ``name`` (N); held until the next command."""
-        if name == self.target_name or name not in self._motors:
+        if name == self.target_name or name not in self._rotor_ctrl:
             raise WorldError(f"no UAV named {name!r}")
-        if not all(math.isfinite(x) for x in thrusts):
+        # A sum is finite only if every term is (one that overflows is no valid command either).
+        if not math.isfinite(thrusts[0] + thrusts[1] + thrusts[2] + thrusts[3]):
             raise InvalidStateError(f"rotor thrust command for {name} is not finite: {thrusts}")
-        self.data.ctrl[self._motors[name]] = thrusts
+        self._rotor_ctrl[name][:] = thrusts
 
     def has_arm(self, name: str) -> bool:
         return name in self._arm
@@ -204,12 +220,19 @@ class World:
         if arm is None:
             raise WorldError(f"UAV {name!r} has no grab switch")
         cfg = arm["cfg"]
-        p_e, R_e = self.ee_pose(name)
-        b = R_e.T @ (self.ball_position() - p_e)
+        d = self.data
+        R = d.xmat[arm["ee"]].tolist()
+        ex, ey, ez = d.xpos[arm["ee"]].tolist()
+        bx, by, bz = self._qpos_qvel[BALL][0][:3].tolist()
+        dx, dy, dz = bx - ex, by - ey, bz - ez
+        # b = R_WE^T (p_ball - p_ee), the ball in the end effector's frame.
+        b0 = R[0] * dx + R[3] * dy + R[6] * dz
+        b1 = R[1] * dx + R[4] * dy + R[7] * dz
+        b2 = R[2] * dx + R[5] * dy + R[8] * dz
         r = self.scenario.target.rod.ball_diameter_m / 2
         base = -cfg.basket_depth_m + 0.008
-        gap = b[0] - r - base
-        return bool(-0.01 <= gap <= cfg.switch_gap_m and math.hypot(b[1], b[2]) <= cfg.ring_inner_radius_m)
+        gap = b0 - r - base
+        return -0.01 <= gap <= cfg.switch_gap_m and math.hypot(b1, b2) <= cfg.ring_inner_radius_m
 
     def ball_in_basket(self, name: str) -> bool:
         """Ground truth: the ball is off its rod and its centre lies inside the basket (behind
@@ -279,12 +302,11 @@ class World:
 
     def _interacting(self) -> bool:
         """Is any UAV near the target group, another UAV or the ground?"""
-        d = self.data
         r2 = self.scenario.sim.interaction_radius_m ** 2
         rod = self.scenario.target.rod.rod_length_m
-        tq = self._free[self.target_name][0]
-        tx, ty, tz = d.qpos[tq:tq + 3].tolist()
-        ps = [d.qpos[self._free[n][0]:self._free[n][0] + 3].tolist() for n in self.uav_names]
+        qpos = self._qpos_qvel
+        tx, ty, tz = qpos[self.target_name][0][:3].tolist()
+        ps = [qpos[n][0][:3].tolist() for n in self.uav_names]
         for i, (x, y, z) in enumerate(ps):
             if z < 1.5:
                 return True
@@ -301,37 +323,40 @@ class World:
     def _fly_target(self) -> None:
         s = self.body_state(self.target_name)
         p_ref, v_ref = self._pattern.reference(self.t + self.dt_control)
-        target = ControlTarget(v_W=tuple(v_ref), yaw=self._pattern.heading, p_W=tuple(p_ref))
-        self.data.ctrl[self._motors[self.target_name]] = self._target_ctrl.update(target, s.p, s.v, s.R, s.omega)
+        # Python floats, not numpy scalars: the controller's scalar arithmetic is several times
+        # slower on numpy float64 (same IEEE results either way).
+        target = ControlTarget(v_W=tuple(v_ref.tolist()), yaw=self._pattern.heading,
+                               p_W=tuple(p_ref.tolist()))
+        self._rotor_ctrl[self.target_name][:] = self._target_ctrl.update(target, s.p, s.v, s.R, s.omega)
 
     def _drive_arms(self) -> None:
         for arm in self._arm.values():
-            cur = self.data.ctrl[arm["act"]]
+            cur = float(self.data.ctrl[arm["act"]])
             step = arm["cfg"].speed_mps * self.dt_control
             self.data.ctrl[arm["act"]] = cur + max(-step, min(step, arm["target"] - cur))
 
     def _apply_air(self) -> None:
         d = self.data
-        names = self.uav_names + (self.target_name,)
-        states = [self.body_state(n) for n in names]
+        states = [self.body_state(n) for n, _, _ in self._airframes]
         alt = np.array([max(s.p[2], 0.5) for s in states])
-        speed = np.array([math.dist(s.v, self._wind.mean_W) for s in states])
+        mean_W = self._wind.mean_W.tolist()
+        speed = np.array([math.dist(s.v, mean_W) for s in states])
         self._air_W = self._wind.step(alt, speed)
+        # Rows as Python floats: the drag formulas are scalar arithmetic.
+        air_W = self._air_W.tolist()
         drag = self._drag
-        for i, (n, s) in enumerate(zip(names, states)):
-            af = self._uav_cfg[n].airframe if n in self._uav_cfg else self.scenario.target.airframe
-            air = self._air_W[i]
+        for (_, body, coeff), s, air in zip(self._airframes, states, air_W):
             rel = (s.v[0] - air[0], s.v[1] - air[1], s.v[2] - air[2])
-            drag[self._free[n][2], :3] = aero.body_drag(rel, s.R, af.drag_coefficient)
+            drag[body, :3] = aero.body_drag(rel, s.R, coeff)
         rod = self.scenario.target.rod
-        air = self._air_W[-1]
+        air = air_W[-1]
         ball = self.body_state(BALL)
         rel = (ball.v[0] - air[0], ball.v[1] - air[1], ball.v[2] - air[2])
         drag[self._free[BALL][2], :3] = aero.sphere_drag(rel, rod.ball_drag_cd, rod.ball_diameter_m)
-        vel = np.zeros(6)
+        vel = self._rod_vel
         mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_BODY, self._rod_body, vel, 0)
-        axis = d.xmat[self._rod_body, 2::3]
-        rel = (vel[3] - air[0], vel[4] - air[1], vel[5] - air[2])
+        axis = d.xmat[self._rod_body, 2::3].tolist()
+        rel = (float(vel[3]) - air[0], float(vel[4]) - air[1], float(vel[5]) - air[2])
         drag[self._rod_body, :3] = aero.rod_drag(rel, axis, rod.rod_drag_cd,
                                                  2 * rod.rod_radius_m, rod.rod_length_m)
         self._write_forces()
@@ -406,8 +431,8 @@ class World:
         if not self.ball_attached or d.ne < 3:
             return 0.0
         # Equality rows come first in MuJoCo's constraint list, and ball_attach is the only one.
-        f = d.efc_force[0:3]
-        return math.sqrt(float(f[0]) ** 2 + float(f[1]) ** 2 + float(f[2]) ** 2)
+        fx, fy, fz = d.efc_force[0:3].tolist()
+        return math.sqrt(fx ** 2 + fy ** 2 + fz ** 2)
 
     def _check_release(self) -> None:
         force = self.attachment_force()
@@ -454,7 +479,7 @@ class World:
     def _check_geofence(self) -> None:
         ar = self.scenario.arena
         for n in self.uav_names:
-            x, y, z = self.body_state(n).p
+            x, y, z = self._qpos_qvel[n][0][:3].tolist()
             if z > self.layout.gear_height[n] + 0.3:
                 self._airborne[n] = True
             out = abs(x) > ar.size_x / 2 or abs(y) > ar.size_y / 2 or z > ar.height
