@@ -20,6 +20,7 @@ from aircatch.errors import InvalidStateError, WorldError
 from aircatch.geometry.rotations import quat_to_rows
 from aircatch.messages import Event, EventKind
 from aircatch.world import aero
+from aircatch.world.contact_gate import ContactGate
 from aircatch.world.mjcf import BALL, BALL_ATTACH, RACK_GROUP, build_mjcf
 from aircatch.world.target_pattern import make_pattern
 from aircatch.world.wind import WindField
@@ -27,6 +28,7 @@ from aircatch.world.wind import WindField
 # Owners of geoms, for classifying contacts.
 _GROUND, _OBJECT, _TARGET, _ROD, _BALL = 0, 1, 2, 3, 4
 _FIRST_UAV = 5
+_NO_CONTACT = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
 
 
 class BodyState(NamedTuple):
@@ -113,6 +115,7 @@ class World:
 
         self.events: list[Event] = []
         mujoco.mj_forward(m, self.data)
+        self._contact_gate = ContactGate(m, self.data, self.dt_control)
         self._touching: set[int] = set(self._contact_codes())
         # A UAV touching the ground is an event only once it has flown: standing on the ground
         # at the start, as its feet settle, is not.
@@ -279,6 +282,11 @@ class World:
         if slow:
             self._apply_air()
         m, d = self.model, self.data
+        # Collision detection is off for a period in which it cannot find a contact (exact: see
+        # ContactGate), and on again for everything else that runs MuJoCo's pipeline.
+        no_contact = not self._contact_gate.possible()
+        if no_contact:
+            m.opt.disableflags |= _NO_CONTACT
         if self._interacting():
             for _ in range(self.substeps):
                 mujoco.mj_step(m, d)
@@ -294,6 +302,8 @@ class World:
                 self._check_release()
             if d.ncon or self._touching:
                 self._check_contacts()
+        if no_contact:
+            m.opt.disableflags &= ~_NO_CONTACT
         if not math.isfinite(float(d.qacc.sum())):
             raise InvalidStateError(f"physics diverged at t={self.t:.3f} s")
         if slow:

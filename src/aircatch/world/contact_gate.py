@@ -1,0 +1,156 @@
+"""When MuJoCo's collision detection can be skipped because it cannot find a contact.
+
+Collision detection is about a third of a physics step of this world, and for most of a mission
+every body flies metres from every other and from the ground.  The gate bounds each free-flying
+subtree (a UAV with its arm and basket, the target with its rod, the ball) by a sphere about its
+root that holds every collidable geom in any configuration of its joints, and lets a control
+period run without collision detection only while no two spheres that could touch (nor a sphere
+and a static geom) come within reach of each other over that period.  Skipping is then exact:
+detection would have found no contact, so the physics is the same to the bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+# Added to every clearance (m): covers the displacement from acceleration within one control
+# period (0.5 a dt^2 is 5 mm at 100 m/s^2 over 10 ms), soft joint limits overshooting their range,
+# and MuJoCo's contact margins (zero in this world's model; added below if not).
+_SLACK_M = 0.05
+
+
+class ContactGate:
+    """Is a contact possible within the next ``horizon_s``?  Built once for a model.
+
+    ``possible`` is True whenever the model has something the bounds do not cover (explicit
+    contact pairs, a subtree whose bodies can touch each other, an unlimited slide joint, a
+    joint outside a free-jointed subtree), so such a model simply never skips detection.
+    """
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, horizon_s: float) -> None:
+        m = model
+        self.horizon_s = horizon_s
+        self._slack = _SLACK_M + 2.0 * float(m.geom_margin.max(initial=0.0))
+        root = np.arange(m.nbody)
+        for b in range(1, m.nbody):
+            while m.body_parentid[root[b]] != 0:
+                root[b] = m.body_parentid[root[b]]
+        collidable = [g for g in range(m.ngeom) if m.geom_contype[g] or m.geom_conaffinity[g]]
+        # Movers: the subtrees hanging from the world; each must have a free joint at its root.
+        roots = sorted({int(root[m.geom_bodyid[g]]) for g in collidable} - {0})
+        self._exact = m.npair == 0 and all(
+            m.body_jntnum[r] == 1 and m.jnt_type[m.body_jntadr[r]] == mujoco.mjtJoint.mjJNT_FREE
+            for r in roots)
+        self._pairs: list[tuple[int, int]] = []
+        self._planes: list[tuple[tuple[float, float, float], float, list[int]]] = []
+        self._spheres: list[tuple[tuple[float, float, float], float, list[int]]] = []
+        if not self._exact:
+            return
+        reach = {r: 0.0 for r in roots}
+        for g in collidable:
+            b = int(m.geom_bodyid[g])
+            if b == 0:
+                continue
+            r = int(root[b])
+            d = float(np.linalg.norm(m.geom_pos[g])) + float(m.geom_rbound[g])
+            while b != r:
+                d += float(np.linalg.norm(m.body_pos[b])) + self._joint_slack(m, b)
+                b = int(m.body_parentid[b])
+            reach[r] = max(reach[r], d)
+        self._exact = all(math.isfinite(x) for x in reach.values())
+        # A free joint's qpos starts with the root's position, its qvel with its world velocity.
+        self._data = data
+        self._qadr = [int(m.jnt_qposadr[m.body_jntadr[r]]) for r in roots]
+        self._vadr = [int(m.jnt_dofadr[m.body_jntadr[r]]) for r in roots]
+        self._reach = [reach[r] for r in roots]
+        index = {r: i for i, r in enumerate(roots)}
+        pairs = set()
+        statics: set[int] = set()
+        for i, g1 in enumerate(collidable):
+            for g2 in collidable[i + 1:]:
+                if not self._may_collide(m, g1, g2):
+                    continue
+                r1, r2 = int(root[m.geom_bodyid[g1]]), int(root[m.geom_bodyid[g2]])
+                if r1 == r2:
+                    # Two parts of one subtree that can touch: its sphere says nothing of that.
+                    self._exact = False
+                elif r1 == 0 or r2 == 0:
+                    statics.add(g1 if r1 == 0 else g2)
+                else:
+                    pairs.add((min(index[r1], index[r2]), max(index[r1], index[r2])))
+        self._pairs = sorted(pairs)
+        # Static geoms each with the movers that may touch them: planes as (normal, offset),
+        # the rest as bounding spheres, in world coordinates.
+        for g in sorted(statics):
+            movers = sorted({index[int(root[m.geom_bodyid[o]])] for o in collidable
+                             if root[m.geom_bodyid[o]] != 0 and self._may_collide(m, g, o)})
+            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE:
+                n = tuple(data.geom_xmat[g].reshape(3, 3)[:, 2].tolist())
+                self._planes.append((n, float(np.dot(n, data.geom_xpos[g])), movers))
+            else:
+                self._spheres.append((tuple(data.geom_xpos[g].tolist()), float(m.geom_rbound[g]), movers))
+
+    @staticmethod
+    def _joint_slack(m: mujoco.MjModel, b: int) -> float:
+        """How far the joints of body ``b`` can move its origin from where the model puts it."""
+        slack = 0.0
+        for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]):
+            t = int(m.jnt_type[j])
+            if t == mujoco.mjtJoint.mjJNT_SLIDE:
+                slack += float(np.abs(m.jnt_range[j]).max()) if m.jnt_limited[j] else math.inf
+            elif t in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_BALL):
+                # Turning about an anchor off the origin moves the origin by at most twice that.
+                slack += 2.0 * float(np.linalg.norm(m.jnt_pos[j]))
+            else:
+                slack = math.inf
+        return slack
+
+    @staticmethod
+    def _may_collide(m: mujoco.MjModel, g1: int, g2: int) -> bool:
+        """MuJoCo's filters, applied no more strictly than MuJoCo does."""
+        b1, b2 = int(m.geom_bodyid[g1]), int(m.geom_bodyid[g2])
+        if b1 == b2:
+            return False
+        if not (m.geom_contype[g1] & m.geom_conaffinity[g2] or m.geom_contype[g2] & m.geom_conaffinity[g1]):
+            return False
+        lo, hi = min(b1, b2), max(b1, b2)
+        if ((lo << 16) + hi) in m.exclude_signature:
+            return False
+        filter_parent = not m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_FILTERPARENT
+        if filter_parent and (m.body_parentid[hi] == lo and lo != 0):
+            return False
+        return True
+
+    def possible(self) -> bool:
+        """Could collision detection find a contact at any time in the next horizon?"""
+        if not self._exact:
+            return True
+        T, slack = self.horizon_s, self._slack
+        # One list of each array: cheaper than a numpy view per body.
+        qpos, qvel = self._data.qpos.tolist(), self._data.qvel.tolist()
+        p = [qpos[a:a + 3] for a in self._qadr]
+        # Each mover's reach plus the distance it can travel in the horizon.
+        r = []
+        for a, reach in zip(self._vadr, self._reach):
+            vx, vy, vz = qvel[a:a + 3]
+            r.append(reach + math.sqrt(vx * vx + vy * vy + vz * vz) * T)
+        for i, j in self._pairs:
+            (x1, y1, z1), (x2, y2, z2) = p[i], p[j]
+            clear = r[i] + r[j] + slack
+            if (x1 - x2) ** 2 + (y1 - y2) ** 2 + (z1 - z2) ** 2 <= clear * clear:
+                return True
+        for (nx, ny, nz), offset, movers in self._planes:
+            for i in movers:
+                x, y, z = p[i]
+                if nx * x + ny * y + nz * z - offset <= r[i] + slack:
+                    return True
+        for (cx, cy, cz), rb, movers in self._spheres:
+            for i in movers:
+                x, y, z = p[i]
+                clear = r[i] + rb + slack
+                if (x - cx) ** 2 + (y - cy) ** 2 + (z - cz) ** 2 <= clear * clear:
+                    return True
+        return False
