@@ -275,7 +275,12 @@ def build_mjcf(sc: Scenario) -> tuple[str, Layout]:
     wb = _el(root, "worldbody")
     _el(wb, "light", name="sun", directional="true", pos=(0, 0, 50), dir=(0.3, 0.2, -1),
         diffuse=(0.7, 0.7, 0.68), castshadow="true" if sc.render.shadows else "false")
-    _el(wb, "geom", name="ground", type_="plane", size=(sc.arena.size_x, sc.arena.size_y, 0.1),
+    # A plane's third size only subdivides it for rendering, which refines the per-vertex
+    # lighting of point and spot lights; this world's lights are directional and light a flat
+    # plane evenly.  Every cell is vertex work for a CPU renderer: 0.1 m cells cost about 40 %
+    # of a 640x480 frame under Mesa, and 4 m cells give the same image up to a few pixels of
+    # rounding at the horizon.
+    _el(wb, "geom", name="ground", type_="plane", size=(sc.arena.size_x, sc.arena.size_y, 4.0),
         material="ground", friction=(1.0, 0.01, 0.001))
     pos, look_at = chase_view(sc)
     _el(wb, "camera", name=CHASE_CAMERA, pos=pos, quat=mujoco_camera_quat(look_at_rotation(pos, look_at)),
