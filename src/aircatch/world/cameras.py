@@ -16,6 +16,8 @@ from aircatch.world.world import World
 
 # MuJoCo cameras look along -z with y up; OpenCV's axes are those turned by pi about x.
 _MJ_TO_CV = np.diag([1.0, -1.0, -1.0])
+# Added to a geom's bounding radius before it is culled (m): the scene holds float32 positions.
+_CULL_MARGIN_M = 0.01
 
 
 class CameraRig:
@@ -81,10 +83,40 @@ class CameraRig:
             r = self._renderers[key] = mujoco.Renderer(self.world.model, K.height, K.width)
         R, p = self.pose(name)
         r.update_scene(self.world.data, camera=self._ids[name], scene_option=self._scene_option)
+        if name != CHASE_CAMERA:
+            self._cull(r.scene, K, R, p)
         image = r.render()
         if name == CHASE_CAMERA:
             R, p = self.pose(name)
         return CameraFrame(t=self.world.t, camera=name, image=image, intrinsics=K, R_WC=R, p_W=p)
+
+    def _cull(self, scene: mujoco.MjvScene, K: CameraIntrinsics, R_WC: np.ndarray, p_W: np.ndarray) -> None:
+        """Blank the scene's model geoms that lie wholly outside the view frustum.
+
+        A CPU renderer transforms and clips every vertex of every geom, seen or not, and most of
+        a UAV camera's scene (its own legs and rotors, vehicles behind it) is out of view.  A geom
+        of type mjGEOM_NONE draws nothing; one outside the frustum gives no pixel either, so the
+        image is the same (this world has no shadows or reflections that could show it).
+        """
+        m = self.world.model
+        # Camera-frame centres (OpenCV axes, z forward) of every model geom, one matmul.
+        c = (self.world.data.geom_xpos - p_W) @ R_WC
+        # Side planes through the optical centre: |x| = z tan_x, |y| = z tan_y.
+        tan_x, tan_y = 0.5 * K.width / K.fx, 0.5 * K.height / K.fy
+        rb = m.geom_rbound + _CULL_MARGIN_M
+        outside = ((c[:, 2] < -rb)
+                   | ((np.abs(c[:, 0]) - tan_x * c[:, 2]) > rb * math.sqrt(1.0 + tan_x * tan_x))
+                   | ((np.abs(c[:, 1]) - tan_y * c[:, 2]) > rb * math.sqrt(1.0 + tan_y * tan_y)))
+        # Planes are infinite for rendering too (their rbound is 0).
+        outside &= m.geom_type != mujoco.mjtGeom.mjGEOM_PLANE
+        if not outside.any():
+            return
+        geom = mujoco.mjtObj.mjOBJ_GEOM
+        none = mujoco.mjtGeom.mjGEOM_NONE
+        for i in range(scene.ngeom):
+            g = scene.geoms[i]
+            if g.objtype == geom and outside[g.objid]:
+                g.type = none
 
     def close(self) -> None:
         for r in self._renderers.values():
