@@ -252,8 +252,8 @@ class MultirotorController:
 
 def _clamp(x: float, lo: float, hi: float) -> float:
     """``min(hi, max(lo, x))`` with the builtins' exact results, NaN included (it gives lo)."""
-    x = x if x > lo else lo
-    return x if x < hi else hi
+    x = x if x > lo else lo  # noqa: FURB136 -- the point: no builtin call
+    return x if x < hi else hi  # noqa: FURB136
 
 
 def _clip(x: float, lim: float) -> float:

@@ -120,9 +120,7 @@ class ContactGate:
         if ((lo << 16) + hi) in m.exclude_signature:
             return False
         filter_parent = not m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_FILTERPARENT
-        if filter_parent and (m.body_parentid[hi] == lo and lo != 0):
-            return False
-        return True
+        return not (filter_parent and m.body_parentid[hi] == lo and lo != 0)
 
     def possible(self) -> bool:
         """Could collision detection find a contact at any time in the next horizon?"""
