@@ -1,6 +1,7 @@
 """World-level behaviour: determinism, cameras and their ground truth, sensors, the geofence."""
 
 import cv2
+import mujoco
 import numpy as np
 import pytest
 
@@ -54,6 +55,24 @@ def test_rendered_ball_centroid_agrees_with_projection(make_scenario, camera):
     # fy of the C920 at 640x480: about 605 px (43.3 deg vertical field of view).
     assert frame.intrinsics.fy == pytest.approx(605, abs=2)
     rig.close()
+
+
+def test_culling_geoms_out_of_view_leaves_every_pixel_as_it_was(make_scenario):
+    sc = make_scenario(target={"pattern": {"type": "hover", "center_m": [6.0, 0.6, 8.3]}})
+    sim = Simulation(sc)
+    sim.vehicles["grabber"].arm_and_takeoff(6.0)
+    sim.run_for(7.0)
+    culled, plain = CameraRig(sim.world), CameraRig(sim.world)
+    plain._cull_out_of_view = False
+    for camera in culled.names:
+        image = culled.render(camera).image
+        scene = next(iter(culled._renderers.values())).scene
+        blanked = sum(scene.geoms[i].type == mujoco.mjtGeom.mjGEOM_NONE for i in range(scene.ngeom))
+        # Its own legs and rotors, at least, are out of a UAV camera's view.
+        assert blanked >= 4
+        assert np.array_equal(image, plain.render(camera).image)
+    culled.close()
+    plain.close()
 
 
 def test_camera_pose_follows_the_vehicle(make_scenario):

@@ -39,6 +39,8 @@ class CameraRig:
         self._ids = {n: self._cam_id(n) for n in self._intr}
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self._scene_option = mujoco.MjvOption()
+        # A geom out of view can still cast a shadow or show in a reflection into it.
+        self._cull_out_of_view = not (sc.render.shadows or sc.render.reflections)
 
     def _cam_id(self, name: str) -> int:
         i = mujoco.mj_name2id(self.world.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
@@ -83,7 +85,7 @@ class CameraRig:
             r = self._renderers[key] = mujoco.Renderer(self.world.model, K.height, K.width)
         R, p = self.pose(name)
         r.update_scene(self.world.data, camera=self._ids[name], scene_option=self._scene_option)
-        if name != CHASE_CAMERA:
+        if self._cull_out_of_view and name != CHASE_CAMERA:
             self._cull(r.scene, K, R, p)
         image = r.render()
         if name == CHASE_CAMERA:
@@ -95,8 +97,8 @@ class CameraRig:
 
         A CPU renderer transforms and clips every vertex of every geom, seen or not, and most of
         a UAV camera's scene (its own legs and rotors, vehicles behind it) is out of view.  A geom
-        of type mjGEOM_NONE draws nothing; one outside the frustum gives no pixel either, so the
-        image is the same (this world has no shadows or reflections that could show it).
+        of type mjGEOM_NONE draws nothing; one outside the frustum gives no pixel either (with
+        shadows and reflections off), so the image is the same.
         """
         m = self.world.model
         # Camera-frame centres (OpenCV axes, z forward) of every model geom, one matmul.
