@@ -129,9 +129,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             print(json.dumps(r, indent=2))
         else:
             print(f"physics + control, {r['uavs']} UAVs + target, {r['physics_rate_hz']:.0f} Hz physics: "
-                  f"{r['physics_control_rtf']:.1f}x real time")
+                  f"{r['physics_control_rtf']:.1f}x real time ({r['physics_control_rtf_cpu']:.1f}x of CPU time)")
             print(f"with {r['cameras']} cameras at {r['resolution']} and {r['camera_rate_hz']:.0f} Hz: "
-                  f"{r['with_cameras_rtf']:.2f}x real time ({r['render_ms_per_frame']:.1f} ms per frame)")
+                  f"{r['with_cameras_rtf']:.2f}x real time ({r['with_cameras_rtf_cpu']:.2f}x of CPU time; "
+                  f"{r['render_ms_per_frame']:.1f} ms per frame)")
         return 0
     raise AircatchError(f"unknown benchmark {args.what!r}")
 

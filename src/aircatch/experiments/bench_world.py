@@ -2,7 +2,9 @@
 
 Two figures on one core: physics and control of three UAVs (plus the target drone) headless, and
 the same with three 640x480 cameras rendering at 30 Hz.  The UAVs fly a velocity pattern so the
-controllers and wind work as in a mission.
+controllers and wind work as in a mission.  Each figure comes as wall time and as this process's
+CPU time: on a shared machine the second is the steadier one (it leaves out the time the
+process waits for a core).
 """
 
 from __future__ import annotations
@@ -26,11 +28,11 @@ def bench_scenario() -> Scenario:
     return sc.model_copy(update={"uavs": (*sc.uavs, extra)})
 
 
-def _fly(sim: Simulation, seconds: float, render=None) -> float:
-    """Wall time to simulate ``seconds`` with the UAVs circling slowly."""
+def _fly(sim: Simulation, seconds: float, render=None) -> tuple[float, float]:
+    """Wall and CPU time (s) to simulate ``seconds`` with the UAVs circling slowly."""
     period = 1.0 / sim.scenario.sim.camera_rate_hz
     next_frame = sim.t
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     n = int(round(seconds / sim.dt))
     for k in range(n):
         if k % 5 == 0:
@@ -42,7 +44,7 @@ def _fly(sim: Simulation, seconds: float, render=None) -> float:
         if render is not None and sim.t >= next_frame:
             next_frame += period
             render()
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
 def bench_world(seconds: float = 20.0, render_seconds: float = 5.0) -> dict:
@@ -52,19 +54,21 @@ def bench_world(seconds: float = 20.0, render_seconds: float = 5.0) -> dict:
     for v in sim.vehicles.values():
         v.arm_and_takeoff(v.cfg.hold_altitude_m)
     sim.run_for(6.0)
-    wall = _fly(sim, seconds)
+    wall, cpu = _fly(sim, seconds)
     out = {"uavs": len(sc.uavs), "physics_rate_hz": sc.sim.physics_rate_hz,
            "control_rate_hz": sc.sim.control_rate_hz,
            "physics_control_rtf": seconds / wall,
+           "physics_control_rtf_cpu": seconds / cpu,
            "physics_control_us_per_sim_s": wall / seconds * 1e6}
     from aircatch.world.cameras import CameraRig
 
     rig = CameraRig(sim.world)
     names = rig.names
     rig.render(names[0])
-    wall = _fly(sim, render_seconds, render=lambda: [rig.render(n) for n in names])
+    wall, cpu = _fly(sim, render_seconds, render=lambda: [rig.render(n) for n in names])
     out.update({"cameras": len(names), "camera_rate_hz": sc.sim.camera_rate_hz,
                 "resolution": "640x480", "with_cameras_rtf": render_seconds / wall,
+                "with_cameras_rtf_cpu": render_seconds / cpu,
                 "render_ms_per_frame": _render_ms(rig, names)})
     rig.close()
     return out
