@@ -4,6 +4,7 @@ must cope with."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -118,6 +119,22 @@ def test_red_things_that_are_not_round_are_rejected(detector, rng):
     draw_ball(img, 250.4, 200.2, 40)
     dets = detector.detect(to_u8(img, rng))
     assert len(dets) == 1 and np.hypot(dets[0].u - 250.4, dets[0].v - 200.2) < 0.5
+
+
+def test_the_decoys_scene_red_roof_beside_a_ball_and_box_at_the_border_are_rejected(detector, rng):
+    # Outlines traced from two false detections of `aircatch dataset render decoys --views post`.
+    # The roof's corner lies in the small ball's search window: the window's side cut a wedge
+    # off it, which was judged as a ball cut by the image border.
+    img = background(rng)
+    cv2.fillPoly(img, [np.array([[394, 389], [395, 397], [563, 412], [568, 389], [568, 381], [439, 372]])], RED * 0.7)
+    draw_ball(img, 387.7, 385.6, 8.3)
+    dets = detector.detect(to_u8(img, rng))
+    assert len(dets) == 1 and np.hypot(dets[0].u - 387.7, dets[0].v - 385.6) < 0.5
+    # The red box entering at the left border: on its short visible arc a free ellipse term
+    # followed the box's sides and it passed as a ball 125 px across centred off the image.
+    img = background(rng)
+    cv2.fillPoly(img, [np.array([[16, 370], [0, 373], [0, 454], [22, 449], [23, 446], [24, 419]])], RED * 0.7)
+    assert detector.detect(to_u8(img, rng)) == []
 
 
 def test_two_balls_give_two_detections_best_first(detector, rng):

@@ -8,7 +8,9 @@ the circle are rejected as occlusion edges (an occluder only ever removes ball p
 outline is the outermost one).  Fragments of one ball split by a rod in front of it are merged
 when their circles agree.  A blob is a ball when the fitted circle is supported by its outline
 along most of its visible arc (coverage) and is filled by red pixels (fill ratio); boxes and roofs
-fail one or both.
+fail one or both.  Only the image's (or region of interest's) own border hides part of a ball: a
+blob that runs out of its full-resolution window through a side inside the image is larger than
+the candidate that made the window (a roof or a box next to a ball), so it is not judged there.
 """
 
 from __future__ import annotations
@@ -127,10 +129,12 @@ class BallDetector:
         if area is None:
             return []
         found: list[_Circle] = []
+        H, W = area.shape[:2]
         for box in self._candidates(area):
             bx, by, bw, bh = box
             mask = self._mask(area[by:by + bh, bx:bx + bw], True, bw >= 12 and bh >= 12)
-            for c in _circles(mask, self.params, strict=True):
+            borders = (bx == 0, by == 0, bx + bw == W, by + bh == H)
+            for c in _circles(mask, self.params, strict=True, borders=borders):
                 found.append(_shift(c, bx, by))
         return [self._detection(c, t, x0, y0) for c in _suppress(found)]
 
@@ -192,9 +196,12 @@ class BallDetector:
             diameter_sigma_px=2.0 * float(np.hypot(floor, c.sigma_r)))
 
 
-def _circles(mask: np.ndarray, p: BallDetectorParams, strict: bool, scale: int = 1) -> list[_Circle]:
+def _circles(mask: np.ndarray, p: BallDetectorParams, strict: bool, scale: int = 1,
+             borders: tuple[bool, bool, bool, bool] = (True, True, True, True)) -> list[_Circle]:
     """Ball-like circles of a binary mask.  ``strict=False`` is the candidate pass on a
-    downscaled mask: blobs too small to judge pass, and the thresholds are relaxed."""
+    downscaled mask: blobs too small to judge pass, and the thresholds are relaxed.  ``borders``
+    tells which sides of the mask (left, top, right, bottom) are the image's border; a blob that
+    touches another side goes on outside the mask and is skipped."""
     h, w = mask.shape
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     d_min, d_max = p.min_diameter_px / scale, p.max_diameter_px / scale
@@ -204,7 +211,10 @@ def _circles(mask: np.ndarray, p: BallDetectorParams, strict: bool, scale: int =
         bw, bh = np.ptp(pts, axis=0) + 1
         if max(bw, bh) < 0.5 * d_min or min(bw, bh) > d_max:
             continue
-        on_edge = (pts[:, 0] == 0) | (pts[:, 1] == 0) | (pts[:, 0] == w - 1) | (pts[:, 1] == h - 1)
+        sides = (pts[:, 0] == 0, pts[:, 1] == 0, pts[:, 0] == w - 1, pts[:, 1] == h - 1)
+        if any(not b and s.any() for b, s in zip(borders, sides)):
+            continue
+        on_edge = sides[0] | sides[1] | sides[2] | sides[3]
         frags.append((cnt, pts[~on_edge].astype(np.float64), bool(on_edge.any())))
     fits = [_robust_fit(f[1], p.inside_tol, strict) if len(f[1]) >= 6 else None for f in frags]
     out = []
@@ -358,10 +368,23 @@ def _judge(mask: np.ndarray, cnts: list, pts: np.ndarray, fit: tuple, cut: bool,
 def _polygonal(ang: np.ndarray, res: np.ndarray, r: float, p: BallDetectorParams) -> bool:
     """Is an outline with radial residuals ``res`` (px) at angles ``ang`` (rad) about its circle a
     polygon rather than the image of a sphere (a circle or an ellipse)?"""
-    # res = a0 + a1 cos + b1 sin + a2 cos 2 + b2 sin 2 + e: an offset circle and an ellipse
-    A = np.stack([np.ones_like(ang), np.cos(ang), np.sin(ang), np.cos(2 * ang), np.sin(2 * ang)], axis=1)
-    coef, *_ = np.linalg.lstsq(A, res, rcond=None)
-    e = res - A @ coef
+    # res = a0 + a1 cos + b1 sin + a2 cos 2 + b2 sin 2 + e: an offset circle and an ellipse.  The
+    # ellipse's amplitude is bounded by a sphere's elongation (inside_tol * r, see there): on the
+    # short arc of a blob cut by the image border, five free terms bend to follow the straight
+    # sides and corners of a box or a roof, which is how those passed as balls.
+    basis = np.stack([np.ones_like(ang), np.cos(ang), np.sin(ang), np.cos(2 * ang), np.sin(2 * ang)], axis=1)
+    coef, *_ = np.linalg.lstsq(basis, res, rcond=None)
+    bound = p.inside_tol * r
+    if np.hypot(coef[3], coef[4]) > bound:
+        # The constrained optimum lies on the bound: scan the ellipse's orientation there and fit
+        # the circle terms to what it leaves.
+        phi = np.linspace(0.0, np.pi, 36, endpoint=False)
+        ell = bound * (np.cos(phi)[:, None] * basis[:, 3] + np.sin(phi)[:, None] * basis[:, 4])
+        rest = res[None, :] - ell
+        c, *_ = np.linalg.lstsq(basis[:, :3], rest.T, rcond=None)
+        e = rest - (basis[:, :3] @ c).T
+        return float(np.sqrt(np.min(np.mean(e * e, axis=1)))) > p.max_outline_rms_px + p.max_outline_rms_rel * r
+    e = res - basis @ coef
     return float(np.sqrt(np.mean(e * e))) > p.max_outline_rms_px + p.max_outline_rms_rel * r
 
 
