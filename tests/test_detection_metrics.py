@@ -85,3 +85,41 @@ def test_evaluate_detections_undefined_values_are_nan_and_none_in_json():
     m = evaluate_detections([(np.zeros((0, 4)), np.zeros(0), np.zeros((0, 4)))])
     assert math.isnan(m.precision) and math.isnan(m.recall) and math.isnan(m.ap)
     assert m.as_dict()["ap"] is None
+
+
+def test_a_prediction_takes_a_counted_box_before_an_ignored_one():
+    gt = np.array([[0, 0, 10, 10], [1, 0, 11, 10]])
+    pred = np.array([[0, 0, 10, 10]])  # IoU 1 with the first box, 9/11 with the second
+    assert match_image(pred, [0.9], gt, 0.5).tolist() == [0]
+    assert match_image(pred, [0.9], gt, 0.5, gt_ignore=np.array([True, False])).tolist() == [1]
+    # With the counted box taken, a second prediction may still fall on the ignored one.
+    assert match_image(np.array([[0, 0, 10, 10], [1, 0, 11, 10]]), [0.9, 0.8], gt, 0.5,
+                       gt_ignore=np.array([True, False])).tolist() == [1, 0]
+    with pytest.raises(ValueError):
+        match_image(pred, [0.9], gt, 0.5, gt_ignore=np.array([True]))
+
+
+def test_boxes_outside_the_size_range_are_neither_required_nor_penalised():
+    images = [
+        # a 40 px drone found, an 8 px drone found, an 8 px false positive, a 30 px false positive
+        (np.array([[0, 0, 40, 30], [100, 100, 108, 106], [200, 200, 208, 208], [300, 300, 330, 320]]),
+         np.array([0.9, 0.8, 0.7, 0.6]),
+         np.array([[0, 0, 40, 30], [100, 100, 108, 106]])),
+        # a missed 10 px drone and a missed 20 px one
+        (np.zeros((0, 4)), np.zeros(0), np.array([[0, 0, 10, 10], [50, 50, 70, 60]])),
+    ]
+    every = evaluate_detections(images, score_threshold=0.5)
+    # 4 ground truths; ranking TP TP FP FP -> AP = 0.5
+    assert (every.n_gt, every.n_pred, every.n_tp) == (4, 4, 2)
+    assert every.ap == pytest.approx(0.5)
+    big = evaluate_detections(images, score_threshold=0.5, size_range=(16.0, math.inf))
+    # The 8 and 10 px drones do not count; the 8 px false positive is ignored, the 30 px one is
+    # not: ranking TP FP over 2 ground truths -> AP = 0.5, precision 1/2, recall 1/2.
+    assert (big.n_gt, big.n_pred, big.n_tp) == (2, 2, 1)
+    assert big.ap == pytest.approx(0.5)
+    assert big.precision == pytest.approx(0.5) and big.recall == pytest.approx(0.5)
+    small = evaluate_detections(images, score_threshold=0.5, size_range=(0.0, 16.0))
+    # The 8 and 10 px drones count, the 8 px false positive too; the 40 px TP and the 30 px
+    # false positive are ignored: ranking TP FP over 2 -> AP = 0.5.
+    assert (small.n_gt, small.n_pred, small.n_tp) == (2, 2, 1)
+    assert small.ap == pytest.approx(0.5)

@@ -198,6 +198,22 @@ def test_evaluate_drone_with_a_perfect_fake_detector(tmp_path, detector, monkeyp
     json.dumps(r)
 
 
+def test_evaluate_drone_min_size_ignores_small_drones_not_false_positives(tmp_path, detector, monkeypatch):
+    # The 128 px prediction of the test above on both images; image 1's drone is 32 px.
+    _write_folder(tmp_path, ["0 0.55 0.45 0.4 0.4", "0 0.1 0.1 0.1 0.1"])
+    n16, n32 = detector.input_size // 16, detector.input_size // 32
+    monkeypatch.setattr(detector, "_session", _FakeSession(
+        [_raw_map(n16, {}), _raw_map(n32, {(4, 5): (4.0, (2, 2, 2, 2))})]))
+    r = evaluate_drone(tmp_path, detector, min_size_px=40.0)
+    # The 32 px drone is no longer required; the 128 px false positive on its image still counts.
+    assert r["n_gt"] == 1 and r["n_tp"] == 1 and r["n_pred"] == 2
+    assert r["recall"] == pytest.approx(1.0) and r["precision"] == pytest.approx(0.5)
+    by = {b["min_px"]: b for b in r["ap_by_size"]}
+    assert by[32.0]["n_gt"] == 1 and by[32.0]["ap"] == 0.0  # the 32 px drone, missed
+    assert by[64.0]["n_gt"] == 1 and by[0.0]["n_gt"] == 0 and by[0.0]["ap"] is None
+    json.dumps(r)
+
+
 def test_evaluate_drone_bad_label_line_is_a_clear_error(tmp_path, detector):
     _write_folder(tmp_path, ["0 0.5 0.5 0.2 0.2", "0 0.5 0.5 zero 0.2"])
     with pytest.raises(DatasetError, match=r"1\.txt:1"):

@@ -173,7 +173,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     else:
         from aircatch.perception.drone_detector import DroneDetector, evaluate_drone
 
-        r = evaluate_drone(args.data, DroneDetector(args.model) if args.model else None)
+        r = evaluate_drone(args.data, DroneDetector(args.model) if args.model else None,
+                           min_size_px=args.min_size)
     if args.json:
         print(json.dumps(r, indent=2))
         return 0
@@ -191,6 +192,13 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         print(f"  frames with a false detection: {r['n_frames_with_false_positive']} of {r['n_images']} "
               f"({_fmt(r['false_positive_frame_rate'] and 100 * r['false_positive_frame_rate'], '.2f')} %); "
               f"decoy-ball detections set aside: {r['n_decoy_detections']}")
+    if args.what == "drone":
+        if r["min_size_px"] > 0:
+            print(f"  drones under {r['min_size_px']:g} px (longer side) ignored, and detections that small "
+                  "matching nothing")
+        print("  AP50 by drone size (longer side): " + ", ".join(
+            f"{b['min_px']:g}-{'' if b['max_px'] is None else format(b['max_px'], 'g')} px "
+            f"{_fmt(b['ap'], '.3f')} ({b['n_gt']})" for b in r["ap_by_size"]))
     if r.get("n_corrupt_images"):
         print(f"  {r['n_corrupt_images']} corrupt images skipped")
     return 0
@@ -364,6 +372,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("what", choices=["ball", "drone"])
     s.add_argument("--data", required=True, help="YOLO folder (e.g. from `aircatch dataset render`)")
     s.add_argument("--model", default=None, help="drone detector ONNX file (default: the packaged one)")
+    s.add_argument("--min-size", type=float, default=0.0, metavar="PX",
+                   help="drone: ignore drones whose box is under PX on its longer side (neither required nor "
+                        "penalised; COCO's size-range rule); default 0, every box counts")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=_cmd_eval)
 

@@ -8,6 +8,14 @@ ground-truth box with which it has the highest IoU, if that IoU is at least the 
 positive); otherwise it is a false positive.  A ground-truth box matched by nobody is a false
 negative.
 
+Size ranges (COCO's "area ranges" and ignore regions, Lin et al., "Microsoft COCO", ECCV 2014,
+and the cocoapi's ``evaluateImg``): with ``size_range=(lo, hi)``, a ground-truth box whose size
+(its longer side) is outside ``[lo, hi)`` is *ignored*: it is not required (no false negative)
+and a prediction that matches it is neither a true nor a false positive.  Predictions match the
+boxes that count first and an ignored box only when no counted box is left for them.  A
+prediction that matches nothing and whose own size is outside the range is ignored too, so that
+AP over one range is not charged for the detections of objects of another.
+
 AP is the PASCAL VOC 2010+ "all points" interpolated average precision: the area under the
 precision-recall curve after making precision monotonically non-increasing in recall,
 
@@ -59,32 +67,55 @@ def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return iou
 
 
+def box_size(boxes: np.ndarray) -> np.ndarray:
+    """Longer side of each (N, 4) ``x0, y0, x1, y1`` box -> (N,)."""
+    b = _as_boxes(boxes, "boxes")
+    return np.maximum(b[:, 2] - b[:, 0], b[:, 3] - b[:, 1])
+
+
+def outside(sizes: np.ndarray, size_range: tuple[float, float] | None) -> np.ndarray:
+    """Which of ``sizes`` lie outside ``[lo, hi)`` (none when ``size_range`` is None)."""
+    sizes = np.asarray(sizes, dtype=np.float64)
+    if size_range is None:
+        return np.zeros(sizes.shape, dtype=bool)
+    lo, hi = size_range
+    return (sizes < lo) | (sizes >= hi)
+
+
 def match_image(pred_boxes: np.ndarray, pred_scores: np.ndarray, gt_boxes: np.ndarray,
-                iou_threshold: float = 0.5) -> np.ndarray:
+                iou_threshold: float = 0.5, gt_ignore: np.ndarray | None = None) -> np.ndarray:
     """Match one image's predictions to its ground truth.
+
+    ``gt_ignore`` (M,) bool marks ground-truth boxes that are ignored (see the module): a
+    prediction takes an ignored box only when no box that counts is left for it at the threshold.
 
     Returns
     -------
     (N,) int ndarray
         For each prediction (in the order given), the index of the ground-truth box it matched,
-        or -1 for a false positive.
+        or -1 for a prediction that matched none.
     """
     pred_boxes = _as_boxes(pred_boxes, "pred_boxes")
     gt_boxes = _as_boxes(gt_boxes, "gt_boxes")
     scores = np.asarray(pred_scores, dtype=np.float64).reshape(-1)
     if len(scores) != len(pred_boxes):
         raise ValueError(f"{len(pred_boxes)} boxes but {len(scores)} scores")
+    ignore = np.zeros(len(gt_boxes), dtype=bool) if gt_ignore is None else np.asarray(gt_ignore, dtype=bool)
+    if ignore.shape != (len(gt_boxes),):
+        raise ValueError(f"{len(gt_boxes)} ground-truth boxes but {ignore.size} ignore flags")
     match = np.full(len(pred_boxes), -1, dtype=np.int64)
     if len(pred_boxes) == 0 or len(gt_boxes) == 0:
         return match
     iou = iou_matrix(pred_boxes, gt_boxes)
     taken = np.zeros(len(gt_boxes), dtype=bool)
     for i in np.argsort(-scores, kind="stable"):
-        cand = np.where(taken, -1.0, iou[i])
-        j = int(np.argmax(cand))
-        if cand[j] >= iou_threshold:
-            match[i] = j
-            taken[j] = True
+        for pool in (~ignore, ignore):
+            cand = np.where(taken | ~pool, -1.0, iou[i])
+            j = int(np.argmax(cand))
+            if cand[j] >= iou_threshold:
+                match[i] = j
+                taken[j] = True
+                break
     return match
 
 
@@ -149,7 +180,8 @@ class DetectionMetrics:
 
 def evaluate_detections(images: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]],
                         iou_threshold: float = 0.5,
-                        score_threshold: float = 0.5) -> DetectionMetrics:
+                        score_threshold: float = 0.5,
+                        size_range: tuple[float, float] | None = None) -> DetectionMetrics:
     """Pool per-image results into :class:`DetectionMetrics`.
 
     Parameters
@@ -161,6 +193,9 @@ def evaluate_detections(images: Iterable[tuple[np.ndarray, np.ndarray, np.ndarra
         Minimum IoU for a match (0.5 gives AP50).
     score_threshold : float
         Operating point for precision, recall and centre error.
+    size_range : (lo, hi) or None
+        Box sizes (longer side, px) that count; the others are ignored (see the module).
+        ``n_gt`` and ``n_pred`` leave the ignored ones out.
     """
     all_tp: list[np.ndarray] = []
     all_scores: list[np.ndarray] = []
@@ -171,15 +206,19 @@ def evaluate_detections(images: Iterable[tuple[np.ndarray, np.ndarray, np.ndarra
         gb = _as_boxes(gt_boxes, "gt_boxes")
         sc = np.asarray(pred_scores, dtype=np.float64).reshape(-1)
         n_images += 1
-        n_gt += len(gb)
-        m = match_image(pb, sc, gb, iou_threshold)
-        all_tp.append(m >= 0)
-        all_scores.append(sc)
+        g_ign = outside(box_size(gb), size_range)
+        p_out = outside(box_size(pb), size_range)
+        n_gt += int(np.count_nonzero(~g_ign))
+        m = match_image(pb, sc, gb, iou_threshold, g_ign)
+        counted = _counted(m, g_ign, p_out)
+        all_tp.append(m[counted] >= 0)
+        all_scores.append(sc[counted])
         # Operating point: match again with only the kept predictions.
         keep = sc >= score_threshold
-        mk = match_image(pb[keep], sc[keep], gb, iou_threshold)
-        n_pred += int(keep.sum())
-        hit = mk >= 0
+        mk = match_image(pb[keep], sc[keep], gb, iou_threshold, g_ign)
+        ck = _counted(mk, g_ign, p_out[keep])
+        n_pred += int(ck.sum())
+        hit = (mk >= 0) & ck
         n_tp += int(hit.sum())
         n_gt_hit += int(hit.sum())
         if hit.any():
@@ -201,3 +240,9 @@ def evaluate_detections(images: Iterable[tuple[np.ndarray, np.ndarray, np.ndarra
         n_pred=n_pred,
         n_tp=n_tp,
     )
+
+
+def _counted(match: np.ndarray, gt_ignore: np.ndarray, pred_outside: np.ndarray) -> np.ndarray:
+    """Predictions that count: those matching a counted box, and unmatched ones in the range."""
+    on_ignored = (match >= 0) & gt_ignore[np.maximum(match, 0)] if len(gt_ignore) else np.zeros(len(match), bool)
+    return ~on_ignored & ~((match < 0) & pred_outside)

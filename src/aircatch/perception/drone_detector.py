@@ -363,18 +363,25 @@ def bench_drone(n: int = 50, detector: DroneDetector | None = None,
     }
 
 
+#: Box-size bins (longer side, px of the evaluated frame) of the AP-by-size breakdown.
+SIZE_BINS_PX = (0.0, 16.0, 32.0, 64.0, math.inf)
+
+
 def evaluate_drone(data_dir: str | Path, detector: DroneDetector | None = None, *,
                    class_id: int = 0, iou_threshold: float = 0.5,
                    score_threshold: float | None = None,
-                   ap_score_floor: float = 0.01) -> dict:
+                   ap_score_floor: float = 0.01, min_size_px: float = 0.0) -> dict:
     """Precision, recall, AP50 and median centre error of the detector on a YOLO folder.
 
     The detector runs once per image with a score floor of ``ap_score_floor`` (so that AP sees
     the ranking); precision, recall and the centre error are taken at ``score_threshold`` (the
-    model's operating threshold by default).
+    model's operating threshold by default).  Ground-truth boxes whose longer side is under
+    ``min_size_px`` are ignored, and so are unmatched detections that small (COCO's size-range
+    rule, :mod:`aircatch.perception.detection_metrics`).
 
-    Returns a JSON-ready dict: the :class:`DetectionMetrics` fields plus ``ap50`` (= ``ap``), the
-    data folder, the number of corrupt images skipped and the model path.
+    Returns a JSON-ready dict: the :class:`DetectionMetrics` fields plus ``ap50`` (= ``ap``),
+    ``ap_by_size`` (AP and box count over each :data:`SIZE_BINS_PX` bin, whatever
+    ``min_size_px``), the data folder, the number of corrupt images skipped and the model path.
 
     Raises
     ------
@@ -393,9 +400,16 @@ def evaluate_drone(data_dir: str | Path, detector: DroneDetector | None = None, 
         boxes, scores = det.detect_arrays(img, score_threshold=min(ap_score_floor, thr))
         gt = sample.boxes_xyxy(img.shape[1], img.shape[0], class_id)
         per_image.append((boxes, scores, gt))
-    m = evaluate_detections(per_image, iou_threshold=iou_threshold, score_threshold=thr)
+    rng = (float(min_size_px), math.inf) if min_size_px > 0 else None
+    m = evaluate_detections(per_image, iou_threshold=iou_threshold, score_threshold=thr, size_range=rng)
     out = m.as_dict()
     out["ap50" if math.isclose(iou_threshold, 0.5) else f"ap{round(iou_threshold * 100)}"] = out["ap"]
-    out.update({"data": str(folder.root), "n_corrupt_images": count.n_corrupt,
+    by_size = []
+    for lo, hi in zip(SIZE_BINS_PX[:-1], SIZE_BINS_PX[1:]):
+        b = evaluate_detections(per_image, iou_threshold=iou_threshold, score_threshold=thr, size_range=(lo, hi))
+        by_size.append({"min_px": lo, "max_px": None if math.isinf(hi) else hi,
+                        "ap": b.as_dict()["ap"], "n_gt": b.n_gt})
+    out.update({"min_size_px": float(min_size_px), "ap_by_size": by_size,
+                "data": str(folder.root), "n_corrupt_images": count.n_corrupt,
                 "n_missing_labels": folder.n_missing_labels, "model": str(det.model_path)})
     return out
