@@ -53,6 +53,12 @@ def test_eval_ball_and_drone_report_their_figures(dataset, capsys):
     assert main(["eval", "drone", "--data", str(dataset), "--json"]) == 0
     r = json.loads(capsys.readouterr().out)
     assert r["n_images"] == 12 and r["n_gt"] > 0 and "ap50" in r
+    # --min-size 1e6 leaves no drone to count: AP is undefined, every size bin still reported.
+    assert main(["eval", "drone", "--data", str(dataset), "--min-size", "1e6", "--json"]) == 0
+    big = json.loads(capsys.readouterr().out)
+    assert big["n_gt"] == 0 and big["ap50"] is None and sum(b["n_gt"] for b in big["ap_by_size"]) == r["n_gt"]
+    assert main(["eval", "drone", "--data", str(dataset), "--min-size", "16"]) == 0
+    assert "drones under 16 px" in capsys.readouterr().out
     assert main(["eval", "ball", "--data", str(dataset)]) == 0
     assert "median range error" in capsys.readouterr().out
 
