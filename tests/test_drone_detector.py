@@ -97,8 +97,10 @@ def test_detect_maps_boxes_back_to_frame_pixels(detector, monkeypatch):
     # One confident cell of the stride-32 map at (i=4, j=5) with a 2 x 2 stride box:
     # input box centre (176, 144), 128 x 128 px -> frame (scale 0.5, pad_y 40): centre (352, 208),
     # 256 x 256 px.
-    n16, n32 = detector.input_size // 16, detector.input_size // 32
-    assert detector.input_size == 320, "the hand-made numbers below assume a 320 input"
+    # The hand-made numbers assume a 320 input, whatever the packaged model's; the fake session
+    # stands in for the network, so only the letterbox and the decoding are under test.
+    monkeypatch.setattr(detector, "input_size", 320)
+    n16, n32 = 320 // 16, 320 // 32
     fake = _FakeSession([_raw_map(n16, {}), _raw_map(n32, {(4, 5): (4.0, (2, 2, 2, 2))})])
     monkeypatch.setattr(detector, "_session", fake)
     dets = detector.detect(np.zeros((480, 640, 3), np.uint8), t=1.5)
@@ -186,9 +188,9 @@ def test_evaluate_drone_with_a_perfect_fake_detector(tmp_path, detector, monkeyp
     # Predicted box (stride-32 cell (4, 5), 2 strides each side): x 112..240, y 80..208 in a
     # 320 x 320 frame -> the YOLO label of exactly that box.
     _write_folder(tmp_path, ["0 0.55 0.45 0.4 0.4", "0 0.1 0.1 0.1 0.1"])
-    n16, n32 = detector.input_size // 16, detector.input_size // 32
+    monkeypatch.setattr(detector, "input_size", 320)  # the box numbers assume a 320 input
     monkeypatch.setattr(detector, "_session", _FakeSession(
-        [_raw_map(n16, {}), _raw_map(n32, {(4, 5): (4.0, (2, 2, 2, 2))})]))
+        [_raw_map(20, {}), _raw_map(10, {(4, 5): (4.0, (2, 2, 2, 2))})]))
     r = evaluate_drone(tmp_path, detector)
     # image 0: a hit; image 1: the same prediction is a false positive, its drone missed
     assert r["n_images"] == 2 and r["n_gt"] == 2 and r["n_tp"] == 1
@@ -201,9 +203,9 @@ def test_evaluate_drone_with_a_perfect_fake_detector(tmp_path, detector, monkeyp
 def test_evaluate_drone_min_size_ignores_small_drones_not_false_positives(tmp_path, detector, monkeypatch):
     # The 128 px prediction of the test above on both images; image 1's drone is 32 px.
     _write_folder(tmp_path, ["0 0.55 0.45 0.4 0.4", "0 0.1 0.1 0.1 0.1"])
-    n16, n32 = detector.input_size // 16, detector.input_size // 32
+    monkeypatch.setattr(detector, "input_size", 320)  # the box numbers assume a 320 input
     monkeypatch.setattr(detector, "_session", _FakeSession(
-        [_raw_map(n16, {}), _raw_map(n32, {(4, 5): (4.0, (2, 2, 2, 2))})]))
+        [_raw_map(20, {}), _raw_map(10, {(4, 5): (4.0, (2, 2, 2, 2))})]))
     r = evaluate_drone(tmp_path, detector, min_size_px=40.0)
     # The 32 px drone is no longer required; the 128 px false positive on its image still counts.
     assert r["n_gt"] == 1 and r["n_tp"] == 1 and r["n_pred"] == 2
