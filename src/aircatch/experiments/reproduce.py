@@ -46,11 +46,13 @@ class Reproduction:
             a, c = self.ablation, self.with_tracker
             out += (f"\n\nWhat the tracker is worth (collaborative_far: the target 50 m away, out of "
                     f"the grabber's camera range). Grabber alone: "
-                    f"{a.successes}/{a.trials} ({100 * a.success_rate:.1f}%), median capture "
-                    f"{a.median_capture_s if a.median_capture_s is None else round(a.median_capture_s, 1)} s, "
-                    f"against {c.successes}/{c.trials} ({100 * c.success_rate:.1f}%) and "
-                    f"{c.median_capture_s if c.median_capture_s is None else round(c.median_capture_s, 1)} s with it.")
+                    f"{a.successes}/{a.trials} ({100 * a.success_rate:.1f}%), {_median(a)}; with the "
+                    f"tracker: {c.successes}/{c.trials} ({100 * c.success_rate:.1f}%), {_median(c)}.")
         return out + "\n"
+
+
+def _median(c: CampaignSummary) -> str:
+    return "no capture" if c.median_capture_s is None else f"median capture {c.median_capture_s:.1f} s"
 
 
 def reproduce(trials: int = 200, render_trials: int = 10, workers: int = 1, out: Path = Path("runs/reproduce"),
