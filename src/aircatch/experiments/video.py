@@ -23,8 +23,13 @@ def layout(n_tiles: int) -> tuple[tuple[int, int], list[tuple[int, int]]]:
 
 
 def label(img: np.ndarray, text: str, org=(8, 22), scale=0.55, color=(255, 255, 255)) -> None:
-    """Draw text with a dark outline so it reads on sky and on ground."""
-    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 3, cv2.LINE_AA)
+    """Draw text with a dark outline so it reads on sky and on ground.
+
+    The outline is the same 1 px text shifted by a pixel each way: OpenCV's glyph advance grows
+    with the stroke thickness, so a thick dark copy would drift away from the light one."""
+    x, y = org
+    for dx, dy in ((-1, -1), (-1, 1), (1, -1), (1, 1), (0, 2)):
+        cv2.putText(img, text, (x + dx, y + dy), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, color, 1, cv2.LINE_AA)
 
 
