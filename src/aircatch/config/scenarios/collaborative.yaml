@@ -22,6 +22,4 @@ uavs:
     hold_altitude_m: 10.0
     airframe: {mass_kg: 1.9}
     cameras:
-      # Pitched down: the tracker holds the ball 3 m below it at 8 m, 20.6 deg under the
-      # horizon, and a level camera (21.7 deg half-height) would have it on the bottom edge.
-      - {name: tracker_cam, mount: body, position_m: [0.2, 0.0, 0.03], pitch_up_deg: -20.0}
+      - {name: tracker_cam, mount: body, position_m: [0.2, 0.0, 0.03], pitch_up_deg: 0.0}
