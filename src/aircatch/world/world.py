@@ -217,21 +217,24 @@ class World:
         b = self._arm[name]["ee"]
         return self.data.xpos[b].copy(), self.data.xmat[b].reshape(3, 3).copy()
 
-    def grab_switch(self, name: str) -> bool:
-        """The basket's proximity switches: closed when the ball lies in the basket."""
+    def _ball_in_ee(self, name: str, part: str):
+        """(manipulator config, ball centre in the end effector's frame as three floats) for
+        UAV ``name``'s basket; ``part`` names what was asked for in the error if it has none."""
         arm = self._arm.get(name)
         if arm is None:
-            raise WorldError(f"UAV {name!r} has no grab switch")
-        cfg = arm["cfg"]
+            raise WorldError(f"UAV {name!r} has no {part}")
         d = self.data
         R = d.xmat[arm["ee"]].tolist()
         ex, ey, ez = d.xpos[arm["ee"]].tolist()
         bx, by, bz = self._qpos_qvel[BALL][0][:3].tolist()
         dx, dy, dz = bx - ex, by - ey, bz - ez
-        # b = R_WE^T (p_ball - p_ee), the ball in the end effector's frame.
-        b0 = R[0] * dx + R[3] * dy + R[6] * dz
-        b1 = R[1] * dx + R[4] * dy + R[7] * dz
-        b2 = R[2] * dx + R[5] * dy + R[8] * dz
+        # b = R_WE^T (p_ball - p_ee), in scalars: the switch is read every few control ticks.
+        return (arm["cfg"], R[0] * dx + R[3] * dy + R[6] * dz, R[1] * dx + R[4] * dy + R[7] * dz,
+                R[2] * dx + R[5] * dy + R[8] * dz)
+
+    def grab_switch(self, name: str) -> bool:
+        """The basket's proximity switches: closed when the ball lies in the basket."""
+        cfg, b0, b1, b2 = self._ball_in_ee(name, "grab switch")
         r = self.scenario.target.rod.ball_diameter_m / 2
         base = -cfg.basket_depth_m + 0.008
         gap = b0 - r - base
@@ -242,15 +245,10 @@ class World:
         the ring's plane, in front of the base, within the ring).  The switches only see a
         ball that rests against the base; one jolted a few centimetres forward on landing is
         still caught."""
-        arm = self._arm.get(name)
-        if arm is None:
-            raise WorldError(f"UAV {name!r} has no basket")
+        cfg, b0, b1, b2 = self._ball_in_ee(name, "basket")
         if self.ball_attached:
             return False
-        cfg = arm["cfg"]
-        p_e, R_e = self.ee_pose(name)
-        b = R_e.T @ (self.ball_position() - p_e)
-        return bool(-cfg.basket_depth_m <= b[0] <= 0.0 and math.hypot(b[1], b[2]) <= cfg.ring_inner_radius_m)
+        return -cfg.basket_depth_m <= b0 <= 0.0 and math.hypot(b1, b2) <= cfg.ring_inner_radius_m
 
     def lidar_range(self, name: str) -> float:
         """Distance (m) along the body's -z axis to the first thing below, inf if none."""
