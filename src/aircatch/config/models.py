@@ -37,9 +37,6 @@ class SimConfig(StrictModel):
     # Wind, drag, geofence and grab-switch updates: turbulence scale lengths give correlation
     # times of seconds, so 25 Hz resolves them and saves most of the cost of doing it at 100 Hz.
     air_rate_hz: Pos = 25.0
-    # Physics steps are checked one by one (ball release, contacts) only while a UAV is this
-    # close to the target, its rod or the ball, or near the ground; elsewhere nothing can touch.
-    interaction_radius_m: Pos = 4.0
     camera_rate_hz: Pos = 30.0
     guidance_rate_hz: Pos = 20.0
     duration_s: Pos = 120.0

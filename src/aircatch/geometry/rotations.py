@@ -82,7 +82,10 @@ def matrix_to_euler(R: np.ndarray) -> tuple[float, float, float]:
 
 def wrap_angle(a: float) -> float:
     """Angle wrapped to [-pi, pi)."""
-    return float((a + np.pi) % (2 * np.pi) - np.pi)
+    return float((a + math.pi) % _TWO_PI - math.pi)
+
+
+_TWO_PI = 2 * math.pi
 
 
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:

@@ -36,6 +36,8 @@ class Autopilot:
         self.cfg = config
         self.dt = dt
         self.ctrl = MultirotorController(airframe, config, dt, inertia)
+        # Largest change of the shaped yaw rate in one tick (rad/s).
+        self._yaw_step = math.radians(config.yaw_accel_max_deg_s2) * dt
         self.mode = FlightMode.DISARMED
         self._v_B = (0.0, 0.0, 0.0)
         self._yaw_rate = 0.0
@@ -99,38 +101,46 @@ class Autopilot:
     # ------------------------------------------------------------------------------- update
     def update(self, t: float, p, v, R, omega, yaw: float) -> tuple[float, float, float, float]:
         """Rotor thrusts (N) for this tick from the estimated state."""
+        # Modes compared by identity against module constants: an Enum attribute look-up costs
+        # more than the rest of a mode check, and this runs every control tick.
         self._t = t
         mode = self.mode
-        if mode in (FlightMode.DISARMED, FlightMode.LANDED):
-            return (0.0, 0.0, 0.0, 0.0)
-        if mode == FlightMode.GUIDED_VELOCITY and t - self._last_setpoint_t > self.cfg.setpoint_timeout_s:
+        if mode is _DISARMED or mode is _LANDED:
+            return _IDLE
+        if mode is _GUIDED_VELOCITY and t - self._last_setpoint_t > self.cfg.setpoint_timeout_s:
             self.hold(p, yaw)
             mode = self.mode
-        if mode == FlightMode.TAKEOFF and p[2] > self._takeoff_alt - 0.1:
+        if mode is _TAKEOFF and p[2] > self._takeoff_alt - 0.1:
             self.hold((p[0], p[1], self._takeoff_alt), self._yaw_target)
             mode = self.mode
-        if mode == FlightMode.GUIDED_VELOCITY:
-            step = math.radians(self.cfg.yaw_accel_max_deg_s2) * self.dt
-            self._yaw_rate_shaped += max(-step, min(step, self._yaw_rate - self._yaw_rate_shaped))
+        if mode is _GUIDED_VELOCITY:
+            step = self._yaw_step
+            d = self._yaw_rate - self._yaw_rate_shaped
+            self._yaw_rate_shaped += -step if d < -step else (step if d > step else d)
             self._yaw_target = wrap_angle(self._yaw_target + self._yaw_rate_shaped * self.dt)
             # Heading frame: forward and left rotate with yaw only, up stays up.
             c, s = math.cos(yaw), math.sin(yaw)
             fx, fy, fz = self._v_B
-            target = ControlTarget(v_W=(c * fx - s * fy, s * fx + c * fy, fz), yaw=self._yaw_target,
-                                   yaw_rate_ff=self._yaw_rate_shaped)
-        elif mode == FlightMode.TAKEOFF:
+            target = ControlTarget((c * fx - s * fy, s * fx + c * fy, fz), self._yaw_target, None,
+                                   self._yaw_rate_shaped)
+        elif mode is _TAKEOFF:
             pt = self._p_target
             climb = min(self.cfg.takeoff_speed_mps, self.cfg.pos_z_p * (pt[2] - p[2]))
-            target = ControlTarget(v_W=(0.0, 0.0, climb), yaw=self._yaw_target, p_W=(pt[0], pt[1], p[2]))
-        elif mode == FlightMode.LAND:
-            target = ControlTarget(v_W=(0.0, 0.0, -self.cfg.land_speed_mps), yaw=self._yaw_target)
+            target = ControlTarget((0.0, 0.0, climb), self._yaw_target, (pt[0], pt[1], p[2]))
+        elif mode is _LAND:
+            target = ControlTarget((0.0, 0.0, -self.cfg.land_speed_mps), self._yaw_target)
             if v[2] > -0.1 * self.cfg.land_speed_mps:
                 self._land_timer += self.dt
             else:
                 self._land_timer = 0.0
             if self._land_timer > _LAND_DETECT_S:
                 self.mode = FlightMode.LANDED
-                return (0.0, 0.0, 0.0, 0.0)
+                return _IDLE
         else:
-            target = ControlTarget(v_W=(0.0, 0.0, 0.0), yaw=self._yaw_target, p_W=self._p_target)
+            target = ControlTarget((0.0, 0.0, 0.0), self._yaw_target, self._p_target)
         return self.ctrl.update(target, p, v, R, omega)
+
+
+_DISARMED, _LANDED, _TAKEOFF = FlightMode.DISARMED, FlightMode.LANDED, FlightMode.TAKEOFF
+_GUIDED_VELOCITY, _LAND = FlightMode.GUIDED_VELOCITY, FlightMode.LAND
+_IDLE = (0.0, 0.0, 0.0, 0.0)

@@ -16,6 +16,8 @@ import math
 import mujoco
 import numpy as np
 
+from aircatch.world.clearance import Clearance
+
 # Added to every clearance (m): covers the displacement from acceleration within one control
 # period (0.5 a dt^2 is 5 mm at 100 m/s^2 over 10 ms), soft joint limits overshooting their range,
 # and MuJoCo's contact margins (zero in this world's model; added below if not).
@@ -47,6 +49,7 @@ class ContactGate:
         self._pairs: list[tuple[int, int]] = []
         self._planes: list[tuple[tuple[float, float, float], float, list[int]]] = []
         self._spheres: list[tuple[tuple[float, float, float], float, list[int]]] = []
+        self._clearance: Clearance | None = None
         if not self._exact:
             return
         reach = {r: 0.0 for r in roots}
@@ -92,6 +95,15 @@ class ContactGate:
                 self._planes.append((n, float(np.dot(n, data.geom_xpos[g])), movers))
             else:
                 self._spheres.append((tuple(data.geom_xpos[g].tolist()), float(m.geom_rbound[g]), movers))
+        if self._exact:
+            self._clearance = Clearance(
+                data.qpos, data.qvel, np.array(self._qadr, dtype=np.intc), np.array(self._vadr, dtype=np.intc),
+                np.array(self._reach, dtype=float), _rows(self._pairs, 2, np.intc),
+                _rows([(*n, off) for n, off, _ in self._planes], 4, float),
+                _rows([(k, i) for k, (_, _, mv) in enumerate(self._planes) for i in mv], 2, np.intc),
+                _rows([(*c, rb) for c, rb, _ in self._spheres], 4, float),
+                _rows([(k, i) for k, (_, _, mv) in enumerate(self._spheres) for i in mv], 2, np.intc),
+                self.horizon_s, self._slack)
 
     @staticmethod
     def _joint_slack(m: mujoco.MjModel, b: int) -> float:
@@ -124,31 +136,9 @@ class ContactGate:
 
     def possible(self) -> bool:
         """Could collision detection find a contact at any time in the next horizon?"""
-        if not self._exact:
-            return True
-        T, slack = self.horizon_s, self._slack
-        # One list of each array: cheaper than a numpy view per body.
-        qpos, qvel = self._data.qpos.tolist(), self._data.qvel.tolist()
-        p = [qpos[a:a + 3] for a in self._qadr]
-        # Each mover's reach plus the distance it can travel in the horizon.
-        r = []
-        for a, reach in zip(self._vadr, self._reach):
-            vx, vy, vz = qvel[a:a + 3]
-            r.append(reach + math.sqrt(vx * vx + vy * vy + vz * vz) * T)
-        for i, j in self._pairs:
-            (x1, y1, z1), (x2, y2, z2) = p[i], p[j]
-            clear = r[i] + r[j] + slack
-            if (x1 - x2) ** 2 + (y1 - y2) ** 2 + (z1 - z2) ** 2 <= clear * clear:
-                return True
-        for (nx, ny, nz), offset, movers in self._planes:
-            for i in movers:
-                x, y, z = p[i]
-                if nx * x + ny * y + nz * z - offset <= r[i] + slack:
-                    return True
-        for (cx, cy, cz), rb, movers in self._spheres:
-            for i in movers:
-                x, y, z = p[i]
-                clear = r[i] + rb + slack
-                if (x - cx) ** 2 + (y - cy) ** 2 + (z - cz) ** 2 <= clear * clear:
-                    return True
-        return False
+        return self._clearance is None or self._clearance.possible()
+
+
+def _rows(rows: list, width: int, dtype) -> np.ndarray:
+    """``rows`` as a C-contiguous (k, width) array, (0, width) when empty."""
+    return np.ascontiguousarray(np.array(rows, dtype=dtype).reshape(len(rows), width))

@@ -1,5 +1,7 @@
 """Scripted flight patterns of the target drone: hover, a straight line back and forth, and a
-figure of eight.  Each gives the reference position and velocity at time t."""
+figure of eight.  Each gives the reference position and velocity at time t, as float tuples:
+the target's controller reads them every control tick, and numpy's per-call cost on 3-vectors
+would be most of the work."""
 
 from __future__ import annotations
 
@@ -11,20 +13,23 @@ import numpy as np
 from aircatch.config.models import Figure8Pattern, HoverPattern, LinePattern
 
 
+Vec3 = tuple[float, float, float]
+
+
 class Pattern(Protocol):
     heading: float
 
-    def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+    def reference(self, t: float) -> tuple[Vec3, Vec3]:
         """(p_W, v_W) of the pattern at time t (m, m/s)."""
 
 
 class Hover:
     def __init__(self, cfg: HoverPattern) -> None:
-        self.p = np.array(cfg.center_m, dtype=float)
+        self.p = tuple(float(x) for x in cfg.center_m)
         self.heading = 0.0
 
-    def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        return self.p.copy(), np.zeros(3)
+    def reference(self, t: float) -> tuple[Vec3, Vec3]:
+        return self.p, (0.0, 0.0, 0.0)
 
 
 class Line:
@@ -32,9 +37,9 @@ class Line:
     Starts at the centre heading towards +heading."""
 
     def __init__(self, cfg: LinePattern) -> None:
-        self.c = np.array(cfg.center_m, dtype=float)
+        self.c = tuple(float(x) for x in cfg.center_m)
         self.heading = math.radians(cfg.heading_deg)
-        self.dir = np.array([math.cos(self.heading), math.sin(self.heading), 0.0])
+        self.dir = (math.cos(self.heading), math.sin(self.heading), 0.0)
         self.v, self.a, self.L = cfg.speed_mps, cfg.turn_accel_mps2, cfg.length_m
         self.t_turn = 2 * self.v / self.a
         # Cruise distance between turn-arounds: the ends of a turn lie at +-L/2.
@@ -58,9 +63,10 @@ class Line:
         s = self.d_cruise / 2 + self.v * tt - 0.5 * self.a * tt * tt
         return sign * s, sign * (self.v - self.a * tt)
 
-    def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+    def reference(self, t: float) -> tuple[Vec3, Vec3]:
         s, v = self._s(t)
-        return self.c + s * self.dir, v * self.dir
+        (cx, cy, cz), (dx, dy, dz) = self.c, self.dir
+        return (cx + s * dx, cy + s * dy, cz + s * dz), (v * dx, v * dy, v * dz)
 
 
 class Figure8:
@@ -91,12 +97,12 @@ class Figure8:
         th = np.interp(s % self.perimeter, self.s_table, self.th_table)
         return self.c + self.R @ self._curve(np.array([th]))[0]
 
-    def reference(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+    def reference(self, t: float) -> tuple[Vec3, Vec3]:
         s = self.speed * t
         ds = 0.05
         p = self._point(s)
         v = (self._point(s + ds) - self._point(s - ds)) / (2 * ds) * self.speed
-        return p, v
+        return tuple(p.tolist()), tuple(v.tolist())
 
 
 def make_pattern(cfg: HoverPattern | LinePattern | Figure8Pattern) -> Pattern:

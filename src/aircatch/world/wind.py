@@ -87,15 +87,17 @@ def dryden_scales(altitude_m: np.ndarray, w20_mps: float) -> DrydenScales:
     DrydenScales
         Lengths in metres and standard deviations in m/s, columns (u, v, w).
     """
-    h_ft = np.clip(np.asarray(altitude_m, dtype=float), MIN_ALTITUDE_M, MAX_ALTITUDE_M) / FT_M
+    # Column writes rather than np.clip and np.stack: the filter is retuned every few steps,
+    # and those wrappers cost more than the arithmetic (the values are the same).
+    h_ft = np.minimum(np.maximum(np.asarray(altitude_m, dtype=float), MIN_ALTITUDE_M), MAX_ALTITUDE_M) / FT_M
     k = 0.177 + 0.000823 * h_ft
-    l_uv_m = h_ft / k**1.2 * FT_M
-    sigma_w = np.full_like(h_ft, 0.1 * w20_mps)
-    sigma_uv = sigma_w / k**0.4
-    return DrydenScales(
-        length_m=np.stack([l_uv_m, l_uv_m, h_ft * FT_M], axis=-1),
-        sigma_mps=np.stack([sigma_uv, sigma_uv, sigma_w], axis=-1),
-    )
+    length = np.empty((h_ft.shape[0], 3))
+    length[:, 0] = length[:, 1] = h_ft / k**1.2 * FT_M
+    length[:, 2] = h_ft * FT_M
+    sigma = np.empty((h_ft.shape[0], 3))
+    sigma[:, 2] = 0.1 * w20_mps
+    sigma[:, 0] = sigma[:, 1] = sigma[:, 2] / k**0.4
+    return DrydenScales(length_m=length, sigma_mps=sigma)
 
 
 def _check_inputs(altitude_m: np.ndarray, airspeed_mps: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:

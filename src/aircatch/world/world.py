@@ -107,11 +107,22 @@ class World:
         # One turbulence stream per airframe; the rod and ball share the target's.
         self._wind = WindField(scenario.wind, len(self.uav_names) + 1, self.dt_control, rng)
         self._air_W = np.tile(self._wind.mean_W, (len(self.uav_names) + 1, 1))
-        # (name, body id, drag coefficients) of each airframe, in the wind field's body order.
-        self._airframes = [(u.name, self._free[u.name][2], u.airframe.drag_coefficient)
-                           for u in scenario.uavs]
-        self._airframes.append((tg.name, self._free[tg.name][2], tg.airframe.drag_coefficient))
         self._rod_vel = np.zeros(6)
+        self._drag = np.zeros((m.nbody, 6))
+        # The airframes in the wind field's body order: our UAVs, then the target.
+        frames = [*self.uav_names, tg.name]
+        rod = tg.rod
+        self._air_loads = aero.AirLoads(
+            self.data.qpos, self.data.qvel, self.data.xmat, self._drag,
+            np.array([self._free[n][0] for n in frames], dtype=np.intc),
+            np.array([self._free[n][1] for n in frames], dtype=np.intc),
+            np.array([self._free[n][2] for n in frames], dtype=np.intc),
+            np.array([u.airframe.drag_coefficient for u in scenario.uavs] + [tg.airframe.drag_coefficient],
+                     dtype=float),
+            self._free[BALL][1], self._free[BALL][2], aero.sphere_drag_constant(rod.ball_drag_cd, rod.ball_diameter_m),
+            self._rod_body, aero.rod_drag_constant(rod.rod_drag_cd, 2 * rod.rod_radius_m, rod.rod_length_m))
+        self._air_alt = np.empty(len(frames))
+        self._air_speed = np.empty(len(frames))
 
         self.events: list[Event] = []
         mujoco.mj_forward(m, self.data)
@@ -124,7 +135,6 @@ class World:
         self._outside = {name: False for name in self.uav_names}
         self.ball_attached = True
         self._external: dict[int, np.ndarray] = {}
-        self._drag = np.zeros((m.nbody, 6))
         swing = scenario.target.rod.initial_swing_deg
         if swing != (0.0, 0.0):
             self.set_rod_swing(math.radians(swing[0]), math.radians(swing[1]))
@@ -280,12 +290,9 @@ class World:
         if slow:
             self._apply_air()
         m, d = self.model, self.data
-        # Collision detection is off for a period in which it cannot find a contact (exact: see
-        # ContactGate), and on again for everything else that runs MuJoCo's pipeline.
-        no_contact = not self._contact_gate.possible()
-        if no_contact:
-            m.opt.disableflags |= _NO_CONTACT
-        if self._interacting():
+        if self._contact_gate.possible():
+            # Something may touch within this period: check every physics step, so that a
+            # contact that starts and ends inside it, or a pull on the ball, is seen.
             for _ in range(self.substeps):
                 mujoco.mj_step(m, d)
                 if self.ball_attached:
@@ -293,80 +300,42 @@ class World:
                 if d.ncon or self._touching:
                     self._check_contacts()
         else:
-            # Nothing within reach: no contact can start and end, nor a pull build up, inside
-            # one control period, so checking after the batch sees every event.
+            # No contact is possible (exact: see ContactGate), so collision detection is off for
+            # the period, and with nothing touching the ball no pull can build up and fade
+            # within it: checking after the batch sees every event.
+            m.opt.disableflags |= _NO_CONTACT
             mujoco.mj_step(m, d, nstep=self.substeps)
+            m.opt.disableflags &= ~_NO_CONTACT
             if self.ball_attached:
                 self._check_release()
-            if d.ncon or self._touching:
+            if self._touching:
                 self._check_contacts()
-        if no_contact:
-            m.opt.disableflags &= ~_NO_CONTACT
         if not math.isfinite(float(d.qacc.sum())):
             raise InvalidStateError(f"physics diverged at t={self.t:.3f} s")
         if slow:
             self._check_geofence()
             self._check_switches()
 
-    def _interacting(self) -> bool:
-        """Is any UAV near the target group, another UAV or the ground?"""
-        r2 = self.scenario.sim.interaction_radius_m ** 2
-        rod = self.scenario.target.rod.rod_length_m
-        qpos = self._qpos_qvel
-        tx, ty, tz = qpos[self.target_name][0][:3].tolist()
-        ps = [qpos[n][0][:3].tolist() for n in self.uav_names]
-        for i, (x, y, z) in enumerate(ps):
-            if z < 1.5:
-                return True
-            # Distance to the segment from the target down to the ball, approximated by the
-            # vertical segment of the rod's length (the rod swings by much less than r).
-            dz = min(max(z, tz - rod - 0.2), tz) - z
-            if (x - tx) ** 2 + (y - ty) ** 2 + dz * dz < r2:
-                return True
-            for x2, y2, z2 in ps[i + 1:]:
-                if (x - x2) ** 2 + (y - y2) ** 2 + (z - z2) ** 2 < 4.0:
-                    return True
-        return False
-
     def _fly_target(self) -> None:
         s = self.body_state(self.target_name)
         p_ref, v_ref = self._pattern.reference(self.t + self.dt_control)
-        # Python floats, not numpy scalars: the controller's scalar arithmetic is several times
-        # slower on numpy float64 (same IEEE results either way).
-        target = ControlTarget(v_W=tuple(v_ref.tolist()), yaw=self._pattern.heading,
-                               p_W=tuple(p_ref.tolist()))
+        target = ControlTarget(v_W=v_ref, yaw=self._pattern.heading, p_W=p_ref)
         self._rotor_ctrl[self.target_name][:] = self._target_ctrl.update(target, s.p, s.v, s.R, s.omega)
 
     def _drive_arms(self) -> None:
         for arm in self._arm.values():
             cur = float(self.data.ctrl[arm["act"]])
-            step = arm["cfg"].speed_mps * self.dt_control
-            self.data.ctrl[arm["act"]] = cur + max(-step, min(step, arm["target"] - cur))
+            if cur != arm["target"]:
+                step = arm["cfg"].speed_mps * self.dt_control
+                self.data.ctrl[arm["act"]] = cur + max(-step, min(step, arm["target"] - cur))
 
     def _apply_air(self) -> None:
-        d = self.data
-        states = [self.body_state(n) for n, _, _ in self._airframes]
-        alt = np.array([max(s.p[2], 0.5) for s in states])
-        mean_W = self._wind.mean_W.tolist()
-        speed = np.array([math.dist(s.v, mean_W) for s in states])
-        self._air_W = self._wind.step(alt, speed)
-        # Rows as Python floats: the drag formulas are scalar arithmetic.
-        air_W = self._air_W.tolist()
-        drag = self._drag
-        for (_, body, coeff), s, air in zip(self._airframes, states, air_W):
-            rel = (s.v[0] - air[0], s.v[1] - air[1], s.v[2] - air[2])
-            drag[body, :3] = aero.body_drag(rel, s.R, coeff)
-        rod = self.scenario.target.rod
-        air = air_W[-1]
-        ball = self.body_state(BALL)
-        rel = (ball.v[0] - air[0], ball.v[1] - air[1], ball.v[2] - air[2])
-        drag[self._free[BALL][2], :3] = aero.sphere_drag(rel, rod.ball_drag_cd, rod.ball_diameter_m)
-        vel = self._rod_vel
-        mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_BODY, self._rod_body, vel, 0)
-        axis = d.xmat[self._rod_body, 2::3].tolist()
-        rel = (float(vel[3]) - air[0], float(vel[4]) - air[1], float(vel[5]) - air[2])
-        drag[self._rod_body, :3] = aero.rod_drag(rel, axis, rod.rod_drag_cd,
-                                                 2 * rod.rod_radius_m, rod.rod_length_m)
+        loads = self._air_loads
+        loads.turbulence_inputs(self._wind.mean_W, self._air_alt, self._air_speed)
+        self._air_W = self._wind.step(self._air_alt, self._air_speed)
+        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, self._rod_body,
+                                 self._rod_vel, 0)
+        loads.apply(self._air_W, self._rod_vel)
         self._write_forces()
 
     def _write_forces(self) -> None:
