@@ -9,7 +9,8 @@ FLAGS = ["-O2", "-ffp-contract=off", "-fno-builtin"]
 
 MODULES = {"aircatch.control.cascade": "src/aircatch/control/cascade.pyx",
            "aircatch.world.clearance": "src/aircatch/world/clearance.pyx",
-           "aircatch.world.aero": "src/aircatch/world/aero.pyx"}
+           "aircatch.world.aero": "src/aircatch/world/aero.pyx",
+           "aircatch.world.body_states": "src/aircatch/world/body_states.pyx"}
 
 setup(ext_modules=cythonize([Extension(name, [src], extra_compile_args=FLAGS) for name, src in MODULES.items()],
                             language_level=3))

@@ -17,9 +17,9 @@ import numpy as np
 from aircatch.config.models import Role, Scenario
 from aircatch.control.multirotor import ControlTarget, MultirotorController
 from aircatch.errors import InvalidStateError, WorldError
-from aircatch.geometry.rotations import quat_to_rows
 from aircatch.messages import Event, EventKind
 from aircatch.world import aero
+from aircatch.world.body_states import FreeBodyStates
 from aircatch.world.contact_gate import ContactGate
 from aircatch.world.mjcf import BALL, BALL_ATTACH, RACK_GROUP, build_mjcf
 from aircatch.world.target_pattern import make_pattern
@@ -79,6 +79,8 @@ class World:
             qa, va = int(m.jnt_qposadr[jid]), int(m.jnt_dofadr[jid])
             self._free[name] = (qa, va, self._id(mujoco.mjtObj.mjOBJ_BODY, name))
             self._qpos_qvel[name] = (self.data.qpos[qa:qa + 7], self.data.qvel[va:va + 6])
+        self._states = FreeBodyStates(self.data.qpos, self.data.qvel,
+                                      {n: (qa, va) for n, (qa, va, _) in self._free.items()}, BodyState)
         self._motors = {name: np.array([self._id(mujoco.mjtObj.mjOBJ_ACTUATOR, f"{name}_motor{i}")
                                         for i in range(4)])
                         for name in self.uav_names + (self.target_name,)}
@@ -125,6 +127,9 @@ class World:
         self._air_speed = np.empty(len(frames))
 
         self.events: list[Event] = []
+        # Views made once: every attribute read of MjModel/MjData builds a new wrapper.
+        self._opt = m.opt
+        self._qacc = self.data.qacc
         mujoco.mj_forward(m, self.data)
         self._contact_gate = ContactGate(m, self.data, self.dt_control)
         self._touching: set[int] = set(self._contact_codes())
@@ -173,13 +178,9 @@ class World:
     def body_state(self, name: str) -> BodyState:
         """State of a free body: a UAV, the target drone or the ball."""
         try:
-            qpos, qvel = self._qpos_qvel[name]
+            return self._states.read(name)
         except KeyError:
             raise WorldError(f"no free body named {name!r}; have {sorted(self._free)}") from None
-        qp = qpos.tolist()
-        qv = qvel.tolist()
-        q = tuple(qp[3:])
-        return BodyState(tuple(qp[:3]), tuple(qv[:3]), q, quat_to_rows(q), tuple(qv[3:]))
 
     def pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """(p_W (3,), R_WB (3, 3)) of a named free body."""
@@ -303,14 +304,15 @@ class World:
             # No contact is possible (exact: see ContactGate), so collision detection is off for
             # the period, and with nothing touching the ball no pull can build up and fade
             # within it: checking after the batch sees every event.
-            m.opt.disableflags |= _NO_CONTACT
+            opt = self._opt
+            opt.disableflags |= _NO_CONTACT
             mujoco.mj_step(m, d, nstep=self.substeps)
-            m.opt.disableflags &= ~_NO_CONTACT
+            opt.disableflags &= ~_NO_CONTACT
             if self.ball_attached:
                 self._check_release()
             if self._touching:
                 self._check_contacts()
-        if not math.isfinite(float(d.qacc.sum())):
+        if not math.isfinite(self._qacc.sum()):
             raise InvalidStateError(f"physics diverged at t={self.t:.3f} s")
         if slow:
             self._check_geofence()
