@@ -138,6 +138,20 @@ def test_non_finite_commands_are_refused(make_scenario):
         sim.world.set_rotor_thrusts("grabber", [1.0, 1.0, float("inf"), 1.0])
 
 
+def test_a_non_finite_state_estimate_stops_the_autopilot_with_a_clear_error():
+    from aircatch.config.models import AirframeConfig, AutopilotConfig
+    from aircatch.vehicle.autopilot import Autopilot
+
+    ap = Autopilot(AirframeConfig(), AutopilotConfig(), 0.01)
+    level = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    ap.arm_and_takeoff(0.0, (0.0, 0.0, 0.0), 0.0, 5.0)
+    thrusts = ap.update(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), level, (0.0, 0.0, 0.0), 0.0)
+    assert all(f > 0.0 for f in thrusts)  # climbing
+    # The cascade's limits alone would clamp a NaN to zero thrust: a silent motor cut.
+    with pytest.raises(InvalidStateError, match="not finite"):
+        ap.update(0.01, (0.0, float("nan"), 0.0), (0.0, 0.0, 0.0), level, (0.0, 0.0, 0.0), 0.0)
+
+
 def test_rate_integrator_holds_while_the_torque_is_clipped():
     """Anti-windup in the rate loop (as ArduCopter's AC_PID under a motor limit): a rate error
     the rotors cannot answer must not charge the integrator, or unwinding it later throws the

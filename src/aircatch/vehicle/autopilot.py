@@ -107,6 +107,12 @@ class Autopilot:
         mode = self.mode
         if mode is _DISARMED or mode is _LANDED:
             return _IDLE
+        # A sum is finite only if every term is.  The cascade's limits would turn a NaN into a
+        # bound (zero thrust, a motor cut) without a word, so a broken estimate stops here.
+        if not math.isfinite(p[0] + p[1] + p[2] + v[0] + v[1] + v[2] + R[0] + R[4] + R[8]
+                             + omega[0] + omega[1] + omega[2] + yaw):
+            raise InvalidStateError(f"autopilot: the state estimate is not finite at t={t:.3f} s "
+                                    f"(p={tuple(p)}, v={tuple(v)}, omega={tuple(omega)}, yaw={yaw})")
         if mode is _GUIDED_VELOCITY and t - self._last_setpoint_t > self.cfg.setpoint_timeout_s:
             self.hold(p, yaw)
             mode = self.mode
