@@ -147,7 +147,7 @@ def test_a_non_finite_state_estimate_stops_the_autopilot_with_a_clear_error():
     ap.arm_and_takeoff(0.0, (0.0, 0.0, 0.0), 0.0, 5.0)
     thrusts = ap.update(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), level, (0.0, 0.0, 0.0), 0.0)
     assert all(f > 0.0 for f in thrusts)  # climbing
-    # The cascade's limits alone would clamp a NaN to zero thrust: a silent motor cut.
+    # The cascade's limits alone would clamp a NaN to one of their bounds and fly on.
     with pytest.raises(InvalidStateError, match="not finite"):
         ap.update(0.01, (0.0, float("nan"), 0.0), (0.0, 0.0, 0.0), level, (0.0, 0.0, 0.0), 0.0)
 

@@ -107,8 +107,8 @@ class Autopilot:
         mode = self.mode
         if mode is _DISARMED or mode is _LANDED:
             return _IDLE
-        # A sum is finite only if every term is.  The cascade's limits would turn a NaN into a
-        # bound (zero thrust, a motor cut) without a word, so a broken estimate stops here.
+        # A sum is finite only if every term is.  The cascade's limits would turn a NaN into one
+        # of their bounds and fly on without a word, so a broken estimate stops here.
         if not math.isfinite(p[0] + p[1] + p[2] + v[0] + v[1] + v[2] + R[0] + R[4] + R[8]
                              + omega[0] + omega[1] + omega[2] + yaw):
             raise InvalidStateError(f"autopilot: the state estimate is not finite at t={t:.3f} s "
