@@ -60,6 +60,14 @@ def test_decode_threshold_and_strides():
         decode_outputs([np.zeros((1, 4, 2, 2)), p32], [16, 32], 0.5)
 
 
+def test_decode_three_levels_each_at_its_own_stride():
+    # The same raw cell (i=1, j=1, sides 1 stride) on each level: centre and size scale with s.
+    maps = [_raw_map(64 // s, {(1, 1): (2.0, (1, 1, 1, 1))}) for s in (8, 16, 32)]
+    boxes, _ = decode_outputs(maps, [8, 16, 32], score_threshold=0.5)
+    np.testing.assert_allclose(boxes, [[4, 4, 20, 20], [8, 8, 40, 40], [16, 16, 80, 80]],
+                               atol=1e-4)
+
+
 def test_nms_keeps_best_of_each_group():
     boxes = np.array([[0, 0, 10, 10], [1, 0, 11, 10], [50, 50, 60, 60], [0, 0, 10, 10.5]])
     scores = np.array([0.6, 0.9, 0.5, 0.3])
@@ -93,6 +101,11 @@ class _FakeSession:
         return self.outs
 
 
+def _fake_maps(detector, size: int, cells_by_stride: dict) -> list[np.ndarray]:
+    """One raw map per stride the detector's sidecar lists; ``cells_by_stride`` fills some."""
+    return [_raw_map(size // s, cells_by_stride.get(s, {})) for s in detector.strides]
+
+
 def test_detect_maps_boxes_back_to_frame_pixels(detector, monkeypatch):
     # One confident cell of the stride-32 map at (i=4, j=5) with a 2 x 2 stride box:
     # input box centre (176, 144), 128 x 128 px -> frame (scale 0.5, pad_y 40): centre (352, 208),
@@ -100,8 +113,7 @@ def test_detect_maps_boxes_back_to_frame_pixels(detector, monkeypatch):
     # The hand-made numbers assume a 320 input, whatever the packaged model's; the fake session
     # stands in for the network, so only the letterbox and the decoding are under test.
     monkeypatch.setattr(detector, "input_size", 320)
-    n16, n32 = 320 // 16, 320 // 32
-    fake = _FakeSession([_raw_map(n16, {}), _raw_map(n32, {(4, 5): (4.0, (2, 2, 2, 2))})])
+    fake = _FakeSession(_fake_maps(detector, 320, {32: {(4, 5): (4.0, (2, 2, 2, 2))}}))
     monkeypatch.setattr(detector, "_session", fake)
     dets = detector.detect(np.zeros((480, 640, 3), np.uint8), t=1.5)
     assert len(dets) == 1
@@ -114,9 +126,9 @@ def test_detect_maps_boxes_back_to_frame_pixels(detector, monkeypatch):
 
 
 def test_detect_clips_to_frame_and_drops_duplicates(detector, monkeypatch):
-    n16, n32 = detector.input_size // 16, detector.input_size // 32
     cells = {(0, 0): (3.0, (4, 4, 2, 2)), (0, 1): (2.0, (5, 4, 1, 2))}  # same box, two cells
-    monkeypatch.setattr(detector, "_session", _FakeSession([_raw_map(n16, {}), _raw_map(n32, cells)]))
+    fake = _FakeSession(_fake_maps(detector, detector.input_size, {32: cells}))
+    monkeypatch.setattr(detector, "_session", fake)
     dets = detector.detect(np.zeros((320, 320, 3), np.uint8))
     assert len(dets) == 1
     assert dets[0].x0 == 0.0 and dets[0].y0 == 0.0
@@ -170,6 +182,17 @@ def test_missing_model_is_a_clear_error(tmp_path):
     assert issubclass(ModelError, AircatchError)
 
 
+def test_sidecar_strides_must_match_the_output_maps(tmp_path):
+    # Strides listed in the wrong order would decode each map at another level's stride.
+    model = tmp_path / "m.onnx"
+    model.write_bytes(DEFAULT_MODEL.read_bytes())
+    meta = json.loads(DEFAULT_MODEL.with_suffix(".json").read_text())
+    meta["strides"] = meta["strides"][::-1]
+    model.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(ModelError, match="strides"):
+        DroneDetector(model)
+
+
 def test_bench_returns_fps(detector):
     r = bench_drone(n=2, detector=detector)
     assert r["fps"] > 0 and r["frame"] == [640, 480] and r["threads"] == 1
@@ -190,7 +213,7 @@ def test_evaluate_drone_with_a_perfect_fake_detector(tmp_path, detector, monkeyp
     _write_folder(tmp_path, ["0 0.55 0.45 0.4 0.4", "0 0.1 0.1 0.1 0.1"])
     monkeypatch.setattr(detector, "input_size", 320)  # the box numbers assume a 320 input
     monkeypatch.setattr(detector, "_session", _FakeSession(
-        [_raw_map(20, {}), _raw_map(10, {(4, 5): (4.0, (2, 2, 2, 2))})]))
+        _fake_maps(detector, 320, {32: {(4, 5): (4.0, (2, 2, 2, 2))}})))
     r = evaluate_drone(tmp_path, detector)
     # image 0: a hit; image 1: the same prediction is a false positive, its drone missed
     assert r["n_images"] == 2 and r["n_gt"] == 2 and r["n_tp"] == 1
@@ -205,7 +228,7 @@ def test_evaluate_drone_min_size_ignores_small_drones_not_false_positives(tmp_pa
     _write_folder(tmp_path, ["0 0.55 0.45 0.4 0.4", "0 0.1 0.1 0.1 0.1"])
     monkeypatch.setattr(detector, "input_size", 320)  # the box numbers assume a 320 input
     monkeypatch.setattr(detector, "_session", _FakeSession(
-        [_raw_map(20, {}), _raw_map(10, {(4, 5): (4.0, (2, 2, 2, 2))})]))
+        _fake_maps(detector, 320, {32: {(4, 5): (4.0, (2, 2, 2, 2))}})))
     r = evaluate_drone(tmp_path, detector, min_size_px=40.0)
     # The 32 px drone is no longer required; the 128 px false positive on its image still counts.
     assert r["n_gt"] == 1 and r["n_tp"] == 1 and r["n_pred"] == 2

@@ -11,8 +11,9 @@ Pipeline of :meth:`DroneDetector.detect`:
 
 1. letterbox the (H, W, 3) uint8 RGB frame into the square network input (aspect kept, grey
    padding, centred), scale to [0, 1], NCHW;
-2. ONNX Runtime returns one raw map (1, 5, S/s, S/s) per stride s: objectness logit and the
-   distances (l, t, r, b) from each cell centre to the box sides, ``d = s * softplus(raw)``;
+2. ONNX Runtime returns one raw map (1, 5, S/s, S/s) per stride s listed in the sidecar (8, 16
+   and 32 for the packaged model), in that order: objectness logit and the distances
+   (l, t, r, b) from each cell centre to the box sides, ``d = s * softplus(raw)``;
 3. :func:`decode_outputs` turns them into boxes and scores in frame pixels;
 4. :func:`nms` keeps the best box of each overlapping group.
 
@@ -287,8 +288,13 @@ class DroneDetector:
             raise ModelError(f"model input {[i.shape for i in inp]} does not match the sidecar's "
                              f"input_size {self.input_size}")
         self._input_name = inp[0].name
-        if len(self._session.get_outputs()) != len(self.strides):
-            raise ModelError("model outputs do not match the sidecar's strides")
+        # The maps are decoded in the sidecar's stride order: a map of the wrong size for its
+        # stride would put every box at the wrong place without any other error.
+        shapes = [list(o.shape) for o in self._session.get_outputs()]
+        expected = [[1, 5, self.input_size // s, self.input_size // s] for s in self.strides]
+        if shapes != expected:
+            raise ModelError(f"model outputs {shapes} do not match the sidecar's strides "
+                             f"{self.strides} (expected {expected})")
 
     def raw_outputs(self, image: np.ndarray) -> tuple[list[np.ndarray], Letterbox]:
         """Letterbox and run the network; returns the raw maps and the letterbox transform."""

@@ -1,10 +1,15 @@
 """A small one-stage drone detector network ("Tiny YOLO v3 in spirit").
 
 The paper (Sec. 3.1) uses Tiny YOLO v3 to find the drone that carries the ball.  This network
-keeps Tiny YOLO v3's shape -- a plain strided conv-BN-LeakyReLU backbone and two detection scales
-(strides 16 and 32) joined by an upsampling path -- but is far thinner (1.3 M parameters and
+keeps Tiny YOLO v3's shape -- a plain strided conv-BN-LeakyReLU backbone and detection scales at
+strides 16 and 32 joined by an upsampling path -- but is far thinner (1.3 M parameters and
 about 0.5 GMAC at 320 x 320, against Tiny YOLO v3's 8.7 M and 2.8 GMAC at 416) so that it trains
-from scratch on one CPU thread in about an hour and runs at about 100 frames/s on one core.  Its head is anchor-free (FCOS-style): each cell of a level predicts
+from scratch on one CPU thread in about an hour.  A third, stride-8 scale (as YOLOv3's third
+scale, Redmon and Farhadi 2018, Sec. 2.3: the stride-16 features upsampled and joined to the
+stride-8 backbone stage) serves the small and thin boxes: a drone seen edge-on far away is 3-7 px
+tall, and a stride-16 cell centre can lie 8 px from it, farther than its softplus distances
+(never negative) can reach with IoU >= 0.5.  Its head is anchor-free (FCOS-style): each cell of a
+level predicts
 
     channel 0     objectness logit (its sigmoid is the detection score)
     channels 1-4  distances (l, t, r, b) from the cell centre to the box sides, in units of the
@@ -21,7 +26,7 @@ import torch
 from torch import nn
 import torch.nn.functional as F
 
-STRIDES = (16, 32)
+STRIDES = (8, 16, 32)
 NUM_OUTPUTS = 5  # objectness + l, t, r, b
 
 
@@ -55,7 +60,7 @@ def _stage(c_in: int, c_out: int, n_blocks: int) -> nn.Sequential:
 
 
 class DroneNet(nn.Module):
-    """Backbone (5 stride-2 stages) + two-scale neck + anchor-free heads at strides 16 and 32.
+    """Backbone (5 stride-2 stages) + three-scale neck + anchor-free heads at strides 8, 16, 32.
 
     Parameters
     ----------
@@ -64,15 +69,19 @@ class DroneNet(nn.Module):
     blocks : tuple of 5 ints
         Residual blocks after each stage's strided conv.
     neck : int
-        Channels of the neck and the heads.
+        Channels of the neck and the stride-16 and stride-32 heads.
+    neck8 : int
+        Channels of the stride-8 head (thinner: it runs on 4 times as many cells).
     """
 
     def __init__(self, widths: tuple[int, ...] = (16, 32, 64, 128, 192),
-                 blocks: tuple[int, ...] = (0, 1, 1, 2, 2), neck: int = 96) -> None:
+                 blocks: tuple[int, ...] = (0, 1, 1, 2, 2), neck: int = 96,
+                 neck8: int = 64) -> None:
         super().__init__()
         if len(widths) != 5 or len(blocks) != 5:
             raise ValueError("widths and blocks need 5 entries (strides 2 to 32)")
-        self.config = {"widths": list(widths), "blocks": list(blocks), "neck": neck}
+        self.config = {"widths": list(widths), "blocks": list(blocks), "neck": neck,
+                       "neck8": neck8}
         c = 3
         stages = []
         for w, n in zip(widths, blocks):
@@ -85,6 +94,11 @@ class DroneNet(nn.Module):
         # stride 16 path: upsampled stride-32 features joined to the stride-16 stage
         self.up = ConvBN(neck, neck // 2, 1)
         self.head16 = nn.Sequential(ConvBN(widths[3] + neck // 2, neck, 3), ConvBN(neck, neck, 3))
+        # stride 8 path: upsampled stride-16 head features joined to the stride-8 stage
+        self.up8 = ConvBN(neck, neck8 // 2, 1)
+        self.head8 = nn.Sequential(ConvBN(widths[2] + neck8 // 2, neck8, 3),
+                                   ConvBN(neck8, neck8, 3))
+        self.out8 = nn.Conv2d(neck8, NUM_OUTPUTS, 1)
         self.out16 = nn.Conv2d(neck, NUM_OUTPUTS, 1)
         self.out32 = nn.Conv2d(neck, NUM_OUTPUTS, 1)
         self._init_bias()
@@ -92,25 +106,27 @@ class DroneNet(nn.Module):
     def _init_bias(self, prior: float = 0.01) -> None:
         # Focal-loss style prior: start with a low objectness everywhere (RetinaNet, Sec. 4.1).
         b = -torch.log(torch.tensor((1.0 - prior) / prior))
-        for out in (self.out16, self.out32):
+        for out in (self.out8, self.out16, self.out32):
             nn.init.normal_(out.weight, std=0.01)
             nn.init.zeros_(out.bias)
             with torch.no_grad():
                 out.bias[0] = b
                 out.bias[1:] = 1.0  # softplus(1) ~ 1.3 strides: a small initial box
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """x: (B, 3, H, W) float RGB in [0, 1], H and W multiples of 32.
 
-        Returns raw maps (B, 5, H/16, W/16) and (B, 5, H/32, W/32).
+        Returns raw maps (B, 5, H/s, W/s) for s in :data:`STRIDES` (8, 16, 32), in that order.
         """
         feats = []
         for st in self.stages:
             x = st(x)
             feats.append(x)
-        c16, c32 = feats[3], feats[4]
+        c8, c16, c32 = feats[2], feats[3], feats[4]
         p32 = self.lat32(c32)
         h32 = self.head32(p32)
         u = F.interpolate(self.up(p32), scale_factor=2.0, mode="nearest")
         h16 = self.head16(torch.cat([c16, u], dim=1))
-        return self.out16(h16), self.out32(h32)
+        u8 = F.interpolate(self.up8(h16), scale_factor=2.0, mode="nearest")
+        h8 = self.head8(torch.cat([c8, u8], dim=1))
+        return self.out8(h8), self.out16(h16), self.out32(h32)

@@ -8,7 +8,10 @@ Usage (one CPU thread, the command that produced the shipped model is in its JSO
 
 ``--data`` may be repeated to mix several YOLO folders (real photos, simulator renders...);
 only class-0 (drone) boxes are used, so the ball lines of ``aircatch dataset render`` sets are
-ignored.  ``--init CHECKPOINT`` fine-tunes from the weights of an earlier ``--checkpoint``.
+ignored.  ``--init CHECKPOINT`` fine-tunes from the weights of an earlier ``--checkpoint``;
+``--init-onnx MODEL`` from an exported model (:mod:`aircatch.training.onnx_init`: batch norms
+rebuilt from the folded convolutions; layers the file lacks, such as a head added since, start
+fresh).
 
 Method
 ------
@@ -19,8 +22,10 @@ Method
   one image at a random scale (0.45-1.6 of the letterbox fit, mild aspect jitter) and random
   position (padding or cropping); horizontal flip; HSV jitter; occasional blur, noise and
   grey-scale.  Boxes cut to less than 30 % of their area by a crop are dropped.
-* Targets (FCOS-style, anchor-free, Tian et al. 2019): a box is assigned to the stride-16 level
-  if its longer side is <= 128 px and to the stride-32 level if it is >= 96 px; on a level, the
+* Targets (FCOS-style, anchor-free, Tian et al. 2019): a box is assigned to the levels whose
+  :data:`LEVEL_RANGES` hold its size ``sqrt(w h)`` (input px; the size FPN assigns levels by,
+  Lin et al. 2017, Eq. 1, so that a thin box -- a drone seen edge-on, 30 x 4 px -- goes to the
+  fine stride-8 level its height needs rather than by its width); on a level, the
   positive cells are those whose centre lies inside the box and within 2.5 strides of the box
   centre, plus always the cell containing the centre.  A cell claimed by several boxes takes the
   smallest one.
@@ -55,10 +60,12 @@ from aircatch.perception.detection_metrics import DetectionMetrics, evaluate_det
 from aircatch.perception.drone_detector import (PAD_VALUE, decode_outputs, letterbox, nms)
 from aircatch.perception.yolo_dataset import DecodeCount, iter_decoded, read_yolo_folder
 from aircatch.training.drone_net import STRIDES, DroneNet
+from aircatch.training.onnx_init import init_from_onnx
 
-#: Longer-side ranges (input px) of the boxes each level learns (FCOS's per-level size ranges,
-#: overlapping so that boxes near the boundary train both levels).
-LEVEL_RANGES = {16: (0.0, 128.0), 32: (96.0, math.inf)}
+#: Ranges of box size sqrt(w h) (input px) each level learns (FCOS's per-level size ranges,
+#: overlapping so that boxes near a boundary train both levels).  The stride-16/32 boundary
+#: keeps the earlier longer-side one (128/96 px) for drones of aspect about 1.7.
+LEVEL_RANGES = {8: (0.0, 48.0), 16: (24.0, 96.0), 32: (72.0, math.inf)}
 CENTRE_RADIUS = 2.5  # strides, FCOS "center sampling"
 BOX_WEIGHT = 5.0
 MIN_VISIBLE = 0.3    # fraction of a box's area that must stay inside a crop
@@ -220,7 +227,7 @@ def assign(grid: Grid, gt: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     cx, cy = grid.centres[:, 0:1], grid.centres[:, 1:2]          # (C, 1)
     s = grid.stride[:, None]
     gcx, gcy = (gt[:, 0] + gt[:, 2]) / 2, (gt[:, 1] + gt[:, 3]) / 2  # (M,)
-    side = torch.maximum(gt[:, 2] - gt[:, 0], gt[:, 3] - gt[:, 1])
+    side = torch.sqrt((gt[:, 2] - gt[:, 0]) * (gt[:, 3] - gt[:, 1]))
     in_range = (side[None] >= grid.lo[:, None]) & (side[None] <= grid.hi[:, None])
     inside = (cx > gt[:, 0]) & (cx < gt[:, 2]) & (cy > gt[:, 1]) & (cy < gt[:, 3])
     near = ((cx - gcx).abs() < CENTRE_RADIUS * s) & ((cy - gcy).abs() < CENTRE_RADIUS * s)
@@ -401,9 +408,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="drone_detector.onnx", metavar="FILE",
                    help="ONNX file to write (the JSON sidecar goes next to it)")
     p.add_argument("--checkpoint", metavar="FILE", help="also save the torch weights here")
-    p.add_argument("--init", metavar="FILE",
-                   help="start from the weights of a torch checkpoint saved by --checkpoint "
-                        "(fine-tuning; its architecture replaces --width)")
+    init = p.add_mutually_exclusive_group()
+    init.add_argument("--init", metavar="FILE",
+                      help="start from the weights of a torch checkpoint saved by --checkpoint "
+                           "(fine-tuning; its architecture replaces --width)")
+    init.add_argument("--init-onnx", metavar="FILE",
+                      help="start from an exported model (its sidecar's architecture replaces "
+                           "--width; layers it lacks start fresh)")
     p.add_argument("--seed", type=int, default=0)
     return p
 
@@ -435,24 +446,31 @@ def main(argv: list[str] | None = None) -> int:
     val = load_val_set(args.val, args.imgsz) if args.val else None
     log(f"{len(data)} training images cached" + (f", {len(val.inputs)} val images" if val else ""))
 
+    aug = Augmenter(data, args.imgsz, rng, mosaic=args.mosaic)
     if args.init:
         ckpt = torch.load(args.init, map_location="cpu", weights_only=True)
-        cfg = ckpt["config"]
-        model = DroneNet(widths=tuple(cfg["widths"]), blocks=tuple(cfg["blocks"]),
-                         neck=cfg["neck"])
+        model = DroneNet(**ckpt["config"])
         model.load_state_dict(ckpt["model"])
         log(f"weights initialised from {args.init}")
+    elif args.init_onnx:
+        arch = json.loads(Path(args.init_onnx).with_suffix(".json").read_text())["architecture"]
+        # A two-level model's sidecar has no neck8: its missing stride-8 head gets the default.
+        model = DroneNet(widths=tuple(arch["widths"]), blocks=tuple(arch["blocks"]),
+                         neck=arch["neck"], neck8=arch.get("neck8", 64))
+        calib = to_batch([aug.sample(int(k))[0] for k in rng.integers(0, len(data), 32)])
+        names = init_from_onnx(model, args.init_onnx, calib)
+        log(f"{len(names)} convolutions initialised from {args.init_onnx}")
     else:
         w = args.width
         widths = tuple(max(8, int(round(c * w / 8)) * 8) for c in (16, 32, 64, 128, 192))
-        model = DroneNet(widths=widths, neck=max(16, int(round(96 * w / 8)) * 8))
+        model = DroneNet(widths=widths, neck=max(16, int(round(96 * w / 8)) * 8),
+                         neck8=max(16, int(round(64 * w / 8)) * 8))
     n_params = sum(p.numel() for p in model.parameters())
     log(f"DroneNet {model.config}, {n_params} parameters")
     ema = ModelEMA(model)
     opt = torch.optim.AdamW(param_groups(model, args.weight_decay), lr=args.lr,
                             betas=(0.9, 0.999))
     grid = make_grid(args.imgsz)
-    aug = Augmenter(data, args.imgsz, rng, mosaic=args.mosaic)
     use_bf16 = (not args.no_bf16) and _cpu_has_bf16()
     args.batch = min(args.batch, len(data))
     steps_per_epoch = len(data) // args.batch
@@ -519,6 +537,7 @@ def main(argv: list[str] | None = None) -> int:
         "box_decoding": "cell centre ((j + 0.5) s, (i + 0.5) s); side distances "
                         "d = s * softplus(raw); score = sigmoid(objectness_logit)",
         "anchors": None, "anchor_free": True,
+        "level_assignment": "a box trains the levels whose range holds sqrt(w h), input px",
         "level_size_ranges_px": {str(k): [v[0], None if math.isinf(v[1]) else v[1]]
                                  for k, v in LEVEL_RANGES.items()},
         "score_threshold": args.score_threshold, "nms_iou_threshold": args.nms_iou,
@@ -527,7 +546,7 @@ def main(argv: list[str] | None = None) -> int:
         "training": {
             "command": cmd, "data": [str(Path(d)) for d in args.data],
             "n_train_images": len(data), "val": args.val, "epochs": args.epochs,
-            "init": args.init,
+            "init": args.init, "init_onnx": args.init_onnx,
             "imgsz": args.imgsz, "batch": args.batch, "lr": args.lr,
             "weight_decay": args.weight_decay, "mosaic": args.mosaic, "seed": args.seed,
             "bf16_autocast": use_bf16, "threads": 1, "train_time_s": round(train_s, 1),
