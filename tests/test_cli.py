@@ -47,7 +47,8 @@ def test_unknown_scenario_is_one_line_error(capsys):
 
 @pytest.mark.slow
 def test_bench_world_reports_figures():
-    r = bench_world(seconds=1.0, render_seconds=0.3)
+    r = bench_world(seconds=1.0, render_seconds=0.3, block_seconds=0.5)
+    assert r["blocks"] == 2
     assert r["uavs"] == 3 and r["cameras"] == 3
     assert r["physics_control_rtf"] > 0 and r["with_cameras_rtf"] > 0
     assert r["physics_control_rtf_cpu"] > 0 and r["with_cameras_rtf_cpu"] > 0

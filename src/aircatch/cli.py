@@ -129,11 +129,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(r, indent=2))
         else:
+            lo, hi = r["physics_control_rtf_range"]
             print(f"physics + control, {r['uavs']} UAVs + target, {r['physics_rate_hz']:.0f} Hz physics: "
-                  f"{r['physics_control_rtf']:.1f}x real time ({r['physics_control_rtf_cpu']:.1f}x of CPU time)")
+                  f"{r['physics_control_rtf']:.1f}x real time, median of {r['blocks']} blocks of "
+                  f"{r['block_s']:g} s (blocks {lo:.0f}-{hi:.0f}x; {r['physics_control_rtf_cpu']:.1f}x of CPU time)")
+            lo, hi = r["with_cameras_rtf_range"]
             print(f"with {r['cameras']} cameras at {r['resolution']} and {r['camera_rate_hz']:.0f} Hz: "
-                  f"{r['with_cameras_rtf']:.2f}x real time ({r['with_cameras_rtf_cpu']:.2f}x of CPU time; "
-                  f"{r['render_ms_per_frame']:.1f} ms per frame)")
+                  f"{r['with_cameras_rtf']:.2f}x real time (blocks {lo:.2f}-{hi:.2f}x; "
+                  f"{r['with_cameras_rtf_cpu']:.2f}x of CPU time; {r['render_ms_per_frame']:.1f} ms per frame)")
         return 0
     raise AircatchError(f"unknown benchmark {args.what!r}")
 
@@ -395,8 +398,8 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("bench", help="benchmarks that print figures")
     s.add_argument("what", choices=["world", "perception"])
     s.add_argument("--frames", type=int, default=300, help="frames to time (perception)")
-    s.add_argument("--seconds", type=float, default=20.0, help="simulated seconds to time")
-    s.add_argument("--render-seconds", type=float, default=5.0,
+    s.add_argument("--seconds", type=float, default=120.0, help="simulated seconds to time (world)")
+    s.add_argument("--render-seconds", type=float, default=10.0,
                    help="simulated seconds to time with the cameras rendering")
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=_cmd_bench)

@@ -47,31 +47,49 @@ def _fly(sim: Simulation, seconds: float, render=None) -> tuple[float, float]:
     return time.perf_counter() - t0, time.process_time() - c0
 
 
-def bench_world(seconds: float = 20.0, render_seconds: float = 5.0) -> dict:
-    """Real-time factors of physics + control alone and with three cameras rendering."""
+def bench_world(seconds: float = 120.0, render_seconds: float = 10.0, block_seconds: float = 5.0) -> dict:
+    """Real-time factors of physics + control alone and with three cameras rendering.
+
+    Each figure is the median over blocks of ``block_seconds`` of simulated time, with the
+    slowest and fastest block beside it: at 100x real time a block is 50 ms of wall time, and on
+    a shared machine a single long timing mixes in whatever else ran meanwhile.
+    """
     sc = bench_scenario()
     sim = Simulation(sc)
     for v in sim.vehicles.values():
         v.arm_and_takeoff(v.cfg.hold_altitude_m)
     sim.run_for(6.0)
-    wall, cpu = _fly(sim, seconds)
+    wall, cpu = _blocks(sim, seconds, block_seconds)
     out = {"uavs": len(sc.uavs), "physics_rate_hz": sc.sim.physics_rate_hz,
-           "control_rate_hz": sc.sim.control_rate_hz,
-           "physics_control_rtf": seconds / wall,
-           "physics_control_rtf_cpu": seconds / cpu,
-           "physics_control_us_per_sim_s": wall / seconds * 1e6}
+           "control_rate_hz": sc.sim.control_rate_hz, "blocks": len(wall), "block_s": block_seconds,
+           "physics_control_rtf": block_seconds / float(np.median(wall)),
+           "physics_control_rtf_range": [block_seconds / max(wall), block_seconds / min(wall)],
+           "physics_control_rtf_cpu": block_seconds / float(np.median(cpu)),
+           "physics_control_us_per_sim_s": float(np.median(wall)) / block_seconds * 1e6}
     from aircatch.world.cameras import CameraRig
 
     rig = CameraRig(sim.world)
     names = rig.names
     rig.render(names[0])
-    wall, cpu = _fly(sim, render_seconds, render=lambda: [rig.render(n) for n in names])
+    wall, cpu = _blocks(sim, render_seconds, block_seconds,
+                        render=lambda: [rig.render(n) for n in names])
     out.update({"cameras": len(names), "camera_rate_hz": sc.sim.camera_rate_hz,
-                "resolution": "640x480", "with_cameras_rtf": render_seconds / wall,
-                "with_cameras_rtf_cpu": render_seconds / cpu,
+                "resolution": "640x480",
+                "with_cameras_rtf": block_seconds / float(np.median(wall)),
+                "with_cameras_rtf_range": [block_seconds / max(wall), block_seconds / min(wall)],
+                "with_cameras_rtf_cpu": block_seconds / float(np.median(cpu)),
                 "render_ms_per_frame": _render_ms(rig, names)})
     rig.close()
     return out
+
+
+def _blocks(sim: Simulation, seconds: float, block_seconds: float, render=None) -> tuple[list, list]:
+    """Wall and CPU times of consecutive blocks covering ``seconds`` (at least one block)."""
+    if not (block_seconds > 0 and seconds > 0):
+        raise ValueError(f"seconds and block_seconds must be positive, got {seconds} and {block_seconds}")
+    n = max(1, int(round(seconds / block_seconds)))
+    times = [_fly(sim, block_seconds, render) for _ in range(n)]
+    return [w for w, _ in times], [c for _, c in times]
 
 
 def _render_ms(rig, names, n: int = 30) -> float:
