@@ -13,7 +13,7 @@ contraction (see setup.py), and ``hypot`` is Python's own (glibc's differs in th
 about one input in 600), so a run gives the same trajectory to the bit as the Python original.
 """
 
-from libc.math cimport cos, sin, sqrt, tan, fabs
+from libc.math cimport cos, fabs, sin, sqrt
 import math
 
 _py_hypot = math.hypot
