@@ -35,7 +35,7 @@ class ContactGate:
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, horizon_s: float) -> None:
         m = model
         self.horizon_s = horizon_s
-        self._slack = _SLACK_M + 2.0 * float(m.geom_margin.max(initial=0.0))
+        slack = _SLACK_M + 2.0 * float(m.geom_margin.max(initial=0.0))
         root = np.arange(m.nbody)
         for b in range(1, m.nbody):
             while m.body_parentid[root[b]] != 0:
@@ -43,14 +43,12 @@ class ContactGate:
         collidable = [g for g in range(m.ngeom) if m.geom_contype[g] or m.geom_conaffinity[g]]
         # Movers: the subtrees hanging from the world; each must have a free joint at its root.
         roots = sorted({int(root[m.geom_bodyid[g]]) for g in collidable} - {0})
-        self._exact = m.npair == 0 and all(
+        exact = m.npair == 0 and all(
             m.body_jntnum[r] == 1 and m.jnt_type[m.body_jntadr[r]] == mujoco.mjtJoint.mjJNT_FREE
             for r in roots)
-        self._pairs: list[tuple[int, int]] = []
-        self._planes: list[tuple[tuple[float, float, float], float, list[int]]] = []
-        self._spheres: list[tuple[tuple[float, float, float], float, list[int]]] = []
+        # None: the model has something the bounds do not cover, and detection is never skipped.
         self._clearance: Clearance | None = None
-        if not self._exact:
+        if not exact:
             return
         reach = {r: 0.0 for r in roots}
         for g in collidable:
@@ -63,12 +61,7 @@ class ContactGate:
                 d += float(np.linalg.norm(m.body_pos[b])) + self._joint_slack(m, b)
                 b = int(m.body_parentid[b])
             reach[r] = max(reach[r], d)
-        self._exact = all(math.isfinite(x) for x in reach.values())
-        # A free joint's qpos starts with the root's position, its qvel with its world velocity.
-        self._data = data
-        self._qadr = [int(m.jnt_qposadr[m.body_jntadr[r]]) for r in roots]
-        self._vadr = [int(m.jnt_dofadr[m.body_jntadr[r]]) for r in roots]
-        self._reach = [reach[r] for r in roots]
+        exact = all(math.isfinite(x) for x in reach.values())
         index = {r: i for i, r in enumerate(roots)}
         pairs = set()
         statics: set[int] = set()
@@ -79,31 +72,33 @@ class ContactGate:
                 r1, r2 = int(root[m.geom_bodyid[g1]]), int(root[m.geom_bodyid[g2]])
                 if r1 == r2:
                     # Two parts of one subtree that can touch: its sphere says nothing of that.
-                    self._exact = False
+                    exact = False
                 elif r1 == 0 or r2 == 0:
                     statics.add(g1 if r1 == 0 else g2)
                 else:
                     pairs.add((min(index[r1], index[r2]), max(index[r1], index[r2])))
-        self._pairs = sorted(pairs)
-        # Static geoms each with the movers that may touch them: planes as (normal, offset),
-        # the rest as bounding spheres, in world coordinates.
+        if not exact:
+            return
+        # Static geoms, each with the movers that may touch it: planes as (normal, offset), the
+        # rest as bounding spheres (centre, radius), in world coordinates.
+        planes, plane_movers, spheres, sphere_movers = [], [], [], []
         for g in sorted(statics):
             movers = sorted({index[int(root[m.geom_bodyid[o]])] for o in collidable
                              if root[m.geom_bodyid[o]] != 0 and self._may_collide(m, g, o)})
             if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE:
-                n = tuple(data.geom_xmat[g].reshape(3, 3)[:, 2].tolist())
-                self._planes.append((n, float(np.dot(n, data.geom_xpos[g])), movers))
+                n = data.geom_xmat[g].reshape(3, 3)[:, 2].tolist()
+                plane_movers += [(len(planes), i) for i in movers]
+                planes.append((*n, float(np.dot(n, data.geom_xpos[g]))))
             else:
-                self._spheres.append((tuple(data.geom_xpos[g].tolist()), float(m.geom_rbound[g]), movers))
-        if self._exact:
-            self._clearance = Clearance(
-                data.qpos, data.qvel, np.array(self._qadr, dtype=np.intc), np.array(self._vadr, dtype=np.intc),
-                np.array(self._reach, dtype=float), _rows(self._pairs, 2, np.intc),
-                _rows([(*n, off) for n, off, _ in self._planes], 4, float),
-                _rows([(k, i) for k, (_, _, mv) in enumerate(self._planes) for i in mv], 2, np.intc),
-                _rows([(*c, rb) for c, rb, _ in self._spheres], 4, float),
-                _rows([(k, i) for k, (_, _, mv) in enumerate(self._spheres) for i in mv], 2, np.intc),
-                self.horizon_s, self._slack)
+                sphere_movers += [(len(spheres), i) for i in movers]
+                spheres.append((*data.geom_xpos[g].tolist(), float(m.geom_rbound[g])))
+        # A free joint's qpos starts with the root's position, its qvel with its world velocity.
+        self._clearance = Clearance(
+            data.qpos, data.qvel, np.array([m.jnt_qposadr[m.body_jntadr[r]] for r in roots], dtype=np.intc),
+            np.array([m.jnt_dofadr[m.body_jntadr[r]] for r in roots], dtype=np.intc),
+            np.array([reach[r] for r in roots], dtype=float), _rows(sorted(pairs), 2, np.intc),
+            _rows(planes, 4, float), _rows(plane_movers, 2, np.intc), _rows(spheres, 4, float),
+            _rows(sphere_movers, 2, np.intc), horizon_s, slack)
 
     @staticmethod
     def _joint_slack(m: mujoco.MjModel, b: int) -> float:
@@ -141,4 +136,4 @@ class ContactGate:
 
 def _rows(rows: list, width: int, dtype) -> np.ndarray:
     """``rows`` as a C-contiguous (k, width) array, (0, width) when empty."""
-    return np.ascontiguousarray(np.array(rows, dtype=dtype).reshape(len(rows), width))
+    return np.array(rows, dtype=dtype).reshape(len(rows), width)
