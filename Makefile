@@ -8,7 +8,7 @@ export PYOPENGL_PLATFORM ?= egl
 
 .PHONY: install demo test bench clean
 
-$(STAMP): pyproject.toml setup.py $(wildcard src/aircatch/*/*.pyx)
+$(STAMP): pyproject.toml setup.py $(wildcard src/aircatch/*/*.pyx src/aircatch/*/*.pxd)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e ".[dev]"

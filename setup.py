@@ -13,4 +13,4 @@ MODULES = {"aircatch.control.cascade": "src/aircatch/control/cascade.pyx",
            "aircatch.world.body_states": "src/aircatch/world/body_states.pyx"}
 
 setup(ext_modules=cythonize([Extension(name, [src], extra_compile_args=FLAGS) for name, src in MODULES.items()],
-                            language_level=3))
+                            language_level=3, include_path=["src"]))

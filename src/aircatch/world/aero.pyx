@@ -18,6 +18,9 @@ for about one input in a thousand: a run keeps the trajectory of the Python orig
 """
 
 from libc.math cimport fabs, pow, sqrt
+
+from aircatch.world.rotation_rows cimport quat_rows
+
 import math
 
 _py_hypot = math.hypot
@@ -46,7 +49,7 @@ cdef class AirLoads:
         columns of the bodies below).
     frame_qadr, frame_vadr, frame_body : per airframe, its free joint's qpos and qvel addresses
         and its body id; frame_coeff : (n, 3) per-axis drag coefficients (N s^2/m^2).
-    ball_qadr, ball_vadr, ball_body, ball_k : the ball's free joint, body and
+    ball_vadr, ball_body, ball_k : the ball's free joint's qvel address, its body and
         :func:`sphere_drag_constant`.
     rod_body, rod_k : the rod's body and :func:`rod_drag_constant`.
     """
@@ -87,28 +90,24 @@ cdef class AirLoads:
         mj_objectVelocity gives it (angular, then linear, world frame)."""
         cdef Py_ssize_t i, n = self.frame_qadr.shape[0], t = n - 1
         cdef int a, b
-        cdef double w, x, y, z, vx, vy, vz, bx, by, bz, fx, fy, fz, s, along
-        cdef double R0, R1, R2, R3, R4, R5, R6, R7, R8
+        cdef double x, y, z, vx, vy, vz, bx, by, bz, fx, fy, fz, s, along
+        cdef double R[9]
         for i in range(n):
             a = self.frame_qadr[i]
-            w, x, y, z = self.qpos[a + 3], self.qpos[a + 4], self.qpos[a + 5], self.qpos[a + 6]
-            # R_WB of the unit quaternion, as aircatch.geometry.rotations.quat_to_rows.
-            R0, R1, R2 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
-            R3, R4, R5 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
-            R6, R7, R8 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+            quat_rows(self.qpos[a + 3], self.qpos[a + 4], self.qpos[a + 5], self.qpos[a + 6], R)
             a = self.frame_vadr[i]
             vx, vy, vz = self.qvel[a] - air_W[i, 0], self.qvel[a + 1] - air_W[i, 1], self.qvel[a + 2] - air_W[i, 2]
             # v_B = R^T v_W, F_B = -c |v_B| v_B, F_W = R F_B.
-            bx = R0 * vx + R3 * vy + R6 * vz
-            by = R1 * vx + R4 * vy + R7 * vz
-            bz = R2 * vx + R5 * vy + R8 * vz
+            bx = R[0] * vx + R[3] * vy + R[6] * vz
+            by = R[1] * vx + R[4] * vy + R[7] * vz
+            bz = R[2] * vx + R[5] * vy + R[8] * vz
             fx = -self.frame_coeff[i, 0] * fabs(bx) * bx
             fy = -self.frame_coeff[i, 1] * fabs(by) * by
             fz = -self.frame_coeff[i, 2] * fabs(bz) * bz
             b = self.frame_body[i]
-            self.drag[b, 0] = R0 * fx + R1 * fy + R2 * fz
-            self.drag[b, 1] = R3 * fx + R4 * fy + R5 * fz
-            self.drag[b, 2] = R6 * fx + R7 * fy + R8 * fz
+            self.drag[b, 0] = R[0] * fx + R[1] * fy + R[2] * fz
+            self.drag[b, 1] = R[3] * fx + R[4] * fy + R[5] * fz
+            self.drag[b, 2] = R[6] * fx + R[7] * fy + R[8] * fz
         a = self.ball_vadr
         vx, vy, vz = self.qvel[a] - air_W[t, 0], self.qvel[a + 1] - air_W[t, 1], self.qvel[a + 2] - air_W[t, 2]
         s = sqrt(pow(vx, 2.0) + pow(vy, 2.0) + pow(vz, 2.0))

@@ -3,9 +3,11 @@
 
 Why Cython: every control tick reads the state of each UAV and of the target drone, and in
 Python the list conversions and the rotation matrix cost a few microseconds per body, about a
-tenth of a period's budget.  R_WB is computed as :func:`aircatch.geometry.rotations.quat_to_rows`
-does, in the same order of operations, so it is the same to the bit.
+tenth of a period's budget.  R_WB comes from :mod:`aircatch.world.rotation_rows`, the same to
+the bit as :func:`aircatch.geometry.rotations.quat_to_rows`.
 """
+
+from aircatch.world.rotation_rows cimport quat_rows
 
 
 cdef class FreeBodyStates:
@@ -25,13 +27,12 @@ cdef class FreeBodyStates:
     def read(self, name):
         """The named body's state; KeyError if there is no such free body."""
         cdef int a, b
+        cdef double R[9]
         a, b = self.addresses[name]
-        cdef double w = self.qpos[a + 3], x = self.qpos[a + 4], y = self.qpos[a + 5], z = self.qpos[a + 6]
-        R = (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-             2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-             2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+        quat_rows(self.qpos[a + 3], self.qpos[a + 4], self.qpos[a + 5], self.qpos[a + 6], R)
         return tuple.__new__(self.state_cls, (
             (self.qpos[a], self.qpos[a + 1], self.qpos[a + 2]),
             (self.qvel[b], self.qvel[b + 1], self.qvel[b + 2]),
-            (w, x, y, z), R,
+            (self.qpos[a + 3], self.qpos[a + 4], self.qpos[a + 5], self.qpos[a + 6]),
+            (R[0], R[1], R[2], R[3], R[4], R[5], R[6], R[7], R[8]),
             (self.qvel[b + 3], self.qvel[b + 4], self.qvel[b + 5])))
