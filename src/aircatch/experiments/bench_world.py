@@ -62,9 +62,7 @@ def bench_world(seconds: float = 120.0, render_seconds: float = 10.0, block_seco
     wall, cpu = _blocks(sim, seconds, block_seconds)
     out = {"uavs": len(sc.uavs), "physics_rate_hz": sc.sim.physics_rate_hz,
            "control_rate_hz": sc.sim.control_rate_hz, "blocks": len(wall), "block_s": block_seconds,
-           "physics_control_rtf": block_seconds / float(np.median(wall)),
-           "physics_control_rtf_range": [block_seconds / max(wall), block_seconds / min(wall)],
-           "physics_control_rtf_cpu": block_seconds / float(np.median(cpu)),
+           **_factors("physics_control", wall, cpu, block_seconds),
            "physics_control_us_per_sim_s": float(np.median(wall)) / block_seconds * 1e6}
     from aircatch.world.cameras import CameraRig
 
@@ -74,10 +72,7 @@ def bench_world(seconds: float = 120.0, render_seconds: float = 10.0, block_seco
     wall, cpu = _blocks(sim, render_seconds, block_seconds,
                         render=lambda: [rig.render(n) for n in names])
     out.update({"cameras": len(names), "camera_rate_hz": sc.sim.camera_rate_hz,
-                "resolution": "640x480",
-                "with_cameras_rtf": block_seconds / float(np.median(wall)),
-                "with_cameras_rtf_range": [block_seconds / max(wall), block_seconds / min(wall)],
-                "with_cameras_rtf_cpu": block_seconds / float(np.median(cpu)),
+                "resolution": "640x480", **_factors("with_cameras", wall, cpu, block_seconds),
                 "render_ms_per_frame": _render_ms(rig, names)})
     rig.close()
     return out
@@ -90,6 +85,14 @@ def _blocks(sim: Simulation, seconds: float, block_seconds: float, render=None) 
     n = max(1, int(round(seconds / block_seconds)))
     times = [_fly(sim, block_seconds, render) for _ in range(n)]
     return [w for w, _ in times], [c for _, c in times]
+
+
+def _factors(name: str, wall: list, cpu: list, block_seconds: float) -> dict:
+    """``{name}_rtf`` (median block by wall time), ``_rtf_range`` (slowest, fastest block) and
+    ``_rtf_cpu`` (median block by CPU time)."""
+    return {f"{name}_rtf": block_seconds / float(np.median(wall)),
+            f"{name}_rtf_range": [block_seconds / max(wall), block_seconds / min(wall)],
+            f"{name}_rtf_cpu": block_seconds / float(np.median(cpu))}
 
 
 def _render_ms(rig, names, n: int = 30) -> float:
