@@ -13,7 +13,7 @@ from aircatch.config.models import (ESTIMATOR_PRESETS, EstimatorErrorParams, Est
 from aircatch.errors import ScenarioError
 from aircatch.experiments.simulation import Simulation
 from aircatch.messages import PositionCommand
-from aircatch.sensors.estimator_errors import EstimatorErrors, GaussMarkov
+from aircatch.sensors.estimator_errors import EstimatorErrors, GaussMarkov, VelocityDrift
 from aircatch.sensors.own_state import OwnStateSensor
 
 DT = 0.01  # the default control period (s)
@@ -186,3 +186,32 @@ def test_a_hovering_vehicle_holds_its_estimate_and_is_truly_off_by_the_estimator
     # With no errors the same flight holds the target itself.
     _, true0, _ = _hover_at(make_scenario, "ideal")
     assert np.linalg.norm(true0.mean(axis=0) - target) < 0.05
+
+
+def test_a_velocity_bias_carries_the_position_off_at_its_rate_until_the_fixes_hold_it():
+    drift = VelocityDrift(tau_s=1.6, dt_s=DT)
+    bias = np.array([0.1, -0.05, 0.0])
+    first = drift.step(bias).copy()
+    # At first the estimate moves as its velocity says, as an EKF's does between fixes ...
+    assert first == pytest.approx(bias * DT, rel=0.01)
+    for _ in range(3000):
+        q = drift.step(bias)
+    # ... and the fixes stop it at the bias times their time constant.
+    assert q == pytest.approx(bias * 1.6, rel=1e-3)
+
+
+def test_the_position_error_moves_with_the_velocity_error_and_stays_bounded():
+    # Velocity error alone: the position error is all drift.
+    params = EstimatorErrorParams(**NO_ERRORS | dict(velocity_sigma_mps=0.1, velocity_tau_s=1.0,
+                                                     position_pull_tau_s=1.6))
+    e = _run(params, 100_000)
+    p, v = e["p_W"], e["v_W"]
+    # Over 0.1 s the position error changes with the integral of the velocity error (for
+    # independent processes the correlation would be nil); the rest is the fixes' pull.
+    k = 10
+    integral = np.cumsum(v, axis=0) * DT
+    assert np.corrcoef((p[k:] - p[:-k]).ravel(), (integral[k:] - integral[:-k]).ravel())[0, 1] > 0.7
+    # The fixes keep it bounded: a random walk at 0.1 m/s with a 1 s correlation time would
+    # wander sqrt(2 sigma^2 tau t), 14 m over the 1000 s run; the drift stays at decimetres.
+    rms = float(np.sqrt(np.mean(p ** 2)))
+    assert 0.03 < rms < params.velocity_sigma_mps * params.position_pull_tau_s

@@ -191,3 +191,41 @@ def test_a_ball_settling_in_the_basket_is_a_grab_and_the_grabber_sinks_under_the
     veh.switch = True
     t = _run(agent, veh, t, t + 0.25)
     assert agent.state == GrabberState.EGRESS and agent.outcome == GrabberOutcome.CAPTURED
+
+
+class RunIn:
+    """The end-effector camera's view of a run-in: the ball closes at the closing speed from
+    the start of the approach and leaves the view at ``lost_at_m``."""
+
+    def __init__(self, closing_mps=1.4, lost_at_m=0.5):
+        self.agent, self.t0 = None, None
+        self.closing, self.lost_at = closing_mps, lost_at_m
+
+    def _since(self, t):
+        if self.t0 is None and self.agent is not None and self.agent.state == GrabberState.APPROACH:
+            self.t0 = t
+        return 0.0 if self.t0 is None else t - self.t0
+
+    def r(self, t):
+        return max(1.5 - self.closing * self._since(t), 0.2)
+
+    def visible(self, t):
+        return self.r(t) > self.lost_at
+
+
+def test_a_ball_not_in_the_basket_when_due_is_a_miss_at_once_and_the_grabber_backs_off_downwards(make_scenario):
+    run_in = RunIn(lost_at_m=0.3)
+    agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=run_in.visible, r_ee=run_in.r,
+                             wait=False)
+    run_in.agent = agent
+    _run(agent, veh, 0.0, 14.0)
+    assert "approach" in _states(agent) and "backoff" in _states(agent)
+    lost = run_in.t0 + (1.5 - run_in.lost_at) / run_in.closing
+    backoff_t = next(t for t, s in agent.log if s.startswith("backoff"))
+    # The ball, 0.3 m out when last seen at 1.3 m/s, was due at the switch (6 cm behind this
+    # camera) about 0.3 s later; the miss is called within the margin after that, not a second
+    # after the ball was lost.
+    assert lost + 0.3 < backoff_t < lost + 0.8
+    # Backing off goes back and down, under where the freed rod swings.
+    first = [c for c in veh.commands if backoff_t <= c.t < backoff_t + 0.5]
+    assert first and all(c.v_B[0] < 0 and c.v_B[2] < 0 for c in first)

@@ -122,6 +122,16 @@ def test_speed_on_a_hovering_target_is_rejected():
         parse_scenario(data)
 
 
+def test_a_tracker_searching_in_the_target_s_band_is_rejected():
+    # Targets drawn up to 10.5 m: the default 12 m search would pass 1.5 m over the highest.
+    with pytest.raises(ScenarioError, match=r"uavs.tracker.tracker.takeoff_altitude_m \(12.0 m\) must clear "
+                                            r"the target's highest altitude \(10.5 m\)"):
+        _sc(target={**RANGES["target"], "altitude_m": [7.0, 10.5]})
+    raised = {**BASE, "uavs": [BASE["uavs"][0], {**BASE["uavs"][1], "tracker": {"takeoff_altitude_m": 13.0}}],
+              "randomize": {**RANGES, "target": {**RANGES["target"], "altitude_m": [7.0, 10.5]}}}
+    assert parse_scenario(raised).uavs[1].tracker.takeoff_altitude_m == 13.0
+
+
 def test_starts_that_cannot_fit_fail_with_a_clear_error():
     # Beyond the arena for any bearing: rejected at load.
     with pytest.raises(ScenarioError, match="uav_start.distance_m"):

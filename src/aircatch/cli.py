@@ -159,7 +159,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 def _cmd_dataset(args: argparse.Namespace) -> int:
     from aircatch.config import load_scenario
     from aircatch.experiments.dataset import DATASET_VIEWS, POST_VIEWS, render_dataset
-    from aircatch.experiments.synthetic import AugmentSettings
+    from aircatch.sensors.image_degradation import AugmentSettings
 
     sc = load_scenario(args.scenario)
     cmd = (f"aircatch dataset render {args.scenario} --frames {args.frames} --out {args.out} "

@@ -205,6 +205,11 @@ class EstimatorErrorParams(StrictModel):
     # reported position, velocity and attitude errors change smoothly rather than jump at every
     # tick.  The sigmas and correlation times above are those of the smoothed errors.
     output_tau_s: Pos = 0.25
+    # Between fixes the EKF's position is the integral of its velocity, so the velocity error
+    # carries the position off until the fixes pull it back with this time constant (s): the
+    # slow pole of the EKF's steady-state position/velocity gain at the preset's fix noise.  The
+    # position errors above are the fixes' own wander; this drift adds to them.
+    position_pull_tau_s: Pos
 
     def any_error(self) -> bool:
         """Whether any error has a size above zero."""
@@ -241,6 +246,10 @@ _ERROR_SIZES = tuple(k for k in EstimatorErrorParams.model_fields if "sigma" in 
 #         2.0 m vertical.
 #  UBX:   u-blox datasheets: M8N 2.5 m CEP and M9N 1.5 m CEP standalone, 0.05 m/s velocity;
 #         ZED-F9P RTK 0.01 m + 1 ppm CEP (0.0085 m per axis).
+#  PULL:  the slow pole of the steady-state Kalman filter of a position/velocity state driven by
+#         EK3_ACC_P_NSE (0.35 m/s^2) and fused with 5 Hz fixes of EK3_VELNE_M_NSE (0.3 m/s) velocity
+#         noise and the preset's position noise (EKF3's lower limit 0.1 m, 0.5 m, 1.5 m); the
+#         position's 1/e time after a velocity error has carried it off.
 #  USFS:  a calibrated MEMS magnetometer heading has about 2 deg RMS of residual error (Tlera
 #         USFS / EM7180 notes); an autopilot's compass near its motors does no better.
 # Where a number has no published figure it says "estimate" and why.
@@ -265,7 +274,8 @@ ESTIMATOR_PRESETS: dict[EstimatorPreset, EstimatorErrorParams] = {
         yaw_tau_s=60.0,
         gyro_noise_deg_s_rthz=0.0194,  # PX4I
         gyro_bias_sigma_deg_s=0.05,  # PX4I in-run bias
-        gyro_bias_tau_s=1000.0),  # PX4I
+        gyro_bias_tau_s=1000.0,  # PX4I
+        position_pull_tau_s=0.42),  # PULL, with 0.1 m fixes
     EstimatorPreset.GNSS: EstimatorErrorParams(
         horizontal_sigma_m=0.5,  # EKF3 EK3_POSNE_M_NSE: the fix noise EKF3 is tuned for (SITL reports 0.3)
         horizontal_tau_s=60.0,  # PX4G
@@ -281,7 +291,8 @@ ESTIMATOR_PRESETS: dict[EstimatorPreset, EstimatorErrorParams] = {
         yaw_tau_s=60.0,  # estimate, as for rtk
         gyro_noise_deg_s_rthz=0.0194,  # PX4I
         gyro_bias_sigma_deg_s=0.05,  # PX4I in-run bias
-        gyro_bias_tau_s=1000.0),  # PX4I
+        gyro_bias_tau_s=1000.0,  # PX4I
+        position_pull_tau_s=1.6),  # PULL, with 0.5 m fixes
     # Three times gnss throughout (estimate: few satellites or multipath, a disturbed compass,
     # vibration): 1.5 m per axis is 1.8 m CEP, between UBX M9N's 1.5 m and M8N's 2.5 m standalone;
     # 0.3 m/s is the GNSS velocity noise EKF3 assumes (EK3_VELNE_M_NSE); 0.9 deg tilt is near
@@ -290,7 +301,7 @@ ESTIMATOR_PRESETS: dict[EstimatorPreset, EstimatorErrorParams] = {
         horizontal_sigma_m=1.5, horizontal_tau_s=60.0, vertical_sigma_m=1.5, vertical_tau_s=60.0,
         velocity_sigma_mps=0.3, velocity_tau_s=1.0, roll_pitch_sigma_deg=0.9, roll_pitch_tau_s=10.0,
         yaw_sigma_deg=6.0, yaw_tau_s=60.0, gyro_noise_deg_s_rthz=0.058, gyro_bias_sigma_deg_s=0.15,
-        gyro_bias_tau_s=1000.0),
+        gyro_bias_tau_s=1000.0, position_pull_tau_s=4.9),  # PULL, with 1.5 m fixes
 }
 # Ideal: the estimate is the truth, as in ArduPilot SITL's defaults (SITL).  Its correlation times
 # are gnss's, so that an override of a sigma alone gives a process of a sensible time scale.
@@ -462,15 +473,20 @@ class GrabberMissionConfig(StrictModel):
     ball_velocity_filter_s: Pos = 1.0
     # Speed of the gentle braking once the ball is in the basket (m/s^2).
     egress_decel_mps2: Pos = 0.5
-    # From the moment the grab switch first closes the grabber sinks at this speed (m/s) for
-    # this long (s): the rod then stands in the basket's slot at the height of the propellers,
-    # a metre ahead of them, and a grabber flying on level would run it into them.
+    # From the moment the grab switch first closes, and from the start of a back-off, the
+    # grabber sinks at this speed (m/s) for this long (s): the rod then stands in the basket's
+    # slot (or, the ball knocked off, swings free) at the height of the propellers, a metre ahead
+    # of them, and a grabber flying on level would run it into them.
     egress_sink_mps: Pos = 0.8
     egress_sink_s: Pos = 1.2
     # The grab switch must be closed this long (s) within the window after it first closes (s)
     # to count: a debounce that a ball rolling to rest in the basket does not defeat.
     grab_confirm_s: Pos = 0.3
     grab_window_s: Pos = 1.5
+    # Once the end-effector camera has lost the ball close in, the switch must close within
+    # this long (s) after the ball was due at it (from its last range and the closing speed):
+    # the range's error at under a metre and the ball's settling into the basket take less.
+    miss_margin_s: Pos = 0.35
     max_attempts: Annotated[int, Field(ge=1, le=20)] = 4
     time_limit_s: Pos = 150.0
     # Closest our UAV may come to the target drone's body and propellers, surface to surface (m).
@@ -487,12 +503,18 @@ class GrabberMissionConfig(StrictModel):
     lost_timeout_s: Pos = 2.5
 
 
+# Height of a tracker's search above the target drone's highest (m): the two airframes' half
+# spans (0.64 m) plus two GNSS height errors of each (0.5 m sigma, gnss preset).
+_SEARCH_ABOVE_TARGET_M = 2.0
+
+
 class TrackerMissionConfig(StrictModel):
     """The tracker's mission: explore until the ball is seen, report it, keep it in view."""
 
-    # The tracker searches this high and keeps above the ball by the height below, so that it
-    # never shares the grabber's altitude band (m).
-    takeoff_altitude_m: Pos = 10.0
+    # The tracker searches this high, above the target drone's highest (the scenario checks it),
+    # and keeps above the ball by the height below, so that it never shares the grabber's
+    # altitude band (m).
+    takeoff_altitude_m: Pos = 12.0
     height_above_ball_m: NonNeg = 3.0
     # Stand-off at which the tracker keeps the ball in view (m).
     standoff_m: Pos = 8.0
@@ -827,7 +849,19 @@ class Scenario(StrictModel):
                     f"exceed comms.max_rate_hz ({self.comms.max_rate_hz})")
         if self.randomize is not None:
             self._check_ranges(self.randomize)
+        self._check_tracker_above_target()
         return self
+
+    def _check_tracker_above_target(self) -> None:
+        """A tracker's search altitude clears the highest the target drone can fly: its lanes
+        cross the target's area blind, and a target drawn into its band meets it."""
+        drawn = self.randomize.target.altitude_m if self.randomize is not None else None
+        top = drawn[1] if drawn is not None else self.target.pattern.center_m[2]
+        for u in self.uavs:
+            if u.role == Role.TRACKER and u.tracker.takeoff_altitude_m < top + _SEARCH_ABOVE_TARGET_M:
+                raise ValueError(
+                    f"uavs.{u.name}.tracker.takeoff_altitude_m ({u.tracker.takeoff_altitude_m} m) must clear the "
+                    f"target's highest altitude ({top} m) by {_SEARCH_ABOVE_TARGET_M} m")
 
     def _check_ranges(self, r: RandomizeConfig) -> None:
         """Ranges that no trial could fly: outside the arena, too fast, on a pattern without it."""

@@ -18,7 +18,8 @@ import cv2
 import numpy as np
 
 from aircatch.config.models import Scenario
-from aircatch.experiments.synthetic import AugmentSettings, SyntheticViews, SyntheticView, ViewSettings
+from aircatch.experiments.synthetic import SyntheticViews, SyntheticView, ViewSettings
+from aircatch.sensors.image_degradation import AugmentSettings
 from aircatch.geometry.occlusion import SphereView
 from aircatch.perception.yolo_dataset import DatasetError
 

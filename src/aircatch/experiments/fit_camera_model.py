@@ -37,13 +37,14 @@ import numpy as np
 
 from aircatch.config import load_scenario
 from aircatch.config.models import Scenario
-from aircatch.experiments.synthetic import (AugmentSettings, SyntheticViews, ViewSettings, draw_degradation)
+from aircatch.experiments.synthetic import SyntheticViews, ViewSettings
 from aircatch.perception.ball_detector import BallDetector
 from aircatch.sensors.camera_kind import CameraKind, camera_kind
 from aircatch.sensors.camera_model import (DEFAULT_PARAMS_PATH, CameraModelError, CameraModelParams,
                                            read_camera_model_file, save_camera_model_params)
 from aircatch.sensors.camera_model_fit import (DroneStageFit, FrameRecord, RunEstimate, bootstrap_run_ci,
                                                fit_camera_model, fit_drone_stage)
+from aircatch.sensors.image_degradation import AugmentSettings, draw_degradation
 
 #: The frames' degradations: those of ``aircatch dataset render`` with exposure errors on half
 #: of the frames.

@@ -87,6 +87,7 @@ class MissionRun:
         from aircatch.world.cameras import CameraRig
 
         self.rig = CameraRig(w)
+        self._drones = None
         has_tracker = any(u.role == Role.TRACKER for u in scenario.uavs)
         self.agents: dict[str, Agent] = {}
         for i, u in enumerate(scenario.uavs):
@@ -113,9 +114,19 @@ class MissionRun:
     def _camera(self, name: str, rng: np.random.Generator, pose: EstimatedCameraPose):
         rate = self.scenario.sim.camera_rate_hz
         if self.camera_mode == CameraMode.RENDER:
+            from aircatch.experiments.fit_camera_model import FIT_AUGMENT
+            from aircatch.perception.cascade import BallCascade
+            from aircatch.perception.drone_detector import DroneDetector
+            from aircatch.sensors.image_degradation import draw_degradation
             from aircatch.sensors.rendered_camera import RenderedBallCamera
 
-            return RenderedBallCamera(self.rig, name, rate, pose)
+            # The cascade flown onboard, drone stage included, on frames degraded as those the
+            # fast camera model was fitted on (one draw per camera and run): render mode is what
+            # the model is measured against.  One network serves every camera.
+            if self._drones is None:
+                self._drones = DroneDetector()
+            return RenderedBallCamera(self.rig, name, rate, pose, BallCascade(drone_detector=self._drones),
+                                      degradation=draw_degradation(rng, FIT_AUGMENT), rng=rng)
         from aircatch.sensors.camera_kind import camera_kind
         from aircatch.sensors.camera_model import ModelBallCamera
 

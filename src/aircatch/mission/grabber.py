@@ -26,6 +26,8 @@ _HORIZONTAL = np.array([1.0, 1.0, 0.0])
 # Body radius of our UAV and of the target drone, propellers included (m): for the clearance.
 _OWN_RADIUS = 0.36
 _TARGET_RADIUS = 0.28
+# Floor of the closing speed in the time the ball is due (m/s): the run-in starts from rest.
+_MIN_CLOSING_MPS = 0.2
 
 
 class GrabberState(enum.Enum):
@@ -67,6 +69,9 @@ class GrabberAgent(Agent):
         # The ring's centre lies this far ahead of the end-effector camera along the basket's
         # axis (m): the camera sits just in front of the base.
         self._ring_ahead_of_ee_cam = m.basket_depth_m - 0.03 - cams[self.ee_cam].position_m[0]
+        # Where the ball's centre is when the grab switch at the basket's floor closes.
+        self._switch_ahead_of_ee_cam = self._ring_ahead_of_ee_cam - m.basket_depth_m + m.switch_gap_m \
+            + self.know.ball_diameter_m / 2
         # Height of the body camera on its mast (m): transit puts the camera at the ball's height.
         self.body_cam_height = cams[self.body_cam].position_m[2]
         self.arm_out = m.stroke_m
@@ -82,6 +87,7 @@ class GrabberAgent(Agent):
         self._switch_since: float | None = None
         self._seen_ee_t = -math.inf
         self._last_ee_range = math.inf
+        self._ball_due_t = math.inf
         self._aligned_since: float | None = None
         self._seen_body_t = -math.inf
         self._egress_v0 = 0.0
@@ -274,7 +280,7 @@ class GrabberAgent(Agent):
             self.send(BodyVelocityCommand(t, np.array([c * v[0] + s_ * v[1], -s_ * v[0] + c * v[1], v[2]]), 0.0))
             self._aligned_since = None
             return
-        across = self._terminal(t, st, ee, closing=False)
+        across = self._terminal(t, st, ee, closing=False)[0]
         if across > self.mc.align_tolerance_m:
             self._aligned_since = None
         elif self._aligned_since is None:
@@ -312,8 +318,11 @@ class GrabberAgent(Agent):
             # Out of the end-effector camera's view: close in, the ball fills or leaves the
             # frame as it enters the ring; hold the last command (the closing speed must not
             # drop, or the ball is nudged off at the mouth and falls) and let the switch tell.
-            # Far out, or for too long, it is a miss.
-            if t - self._seen_ee_t > 1.0 or (self._last_ee_range > 2.0 and t - self._seen_ee_t > 0.3):
+            # Far out, or past the time the ball was due in the basket, it is a miss: a claw
+            # has knocked it off or it passed by, and flying on runs the freed rod into the
+            # propellers.
+            if t > self._ball_due_t + self.mc.miss_margin_s or \
+                    (self._last_ee_range > 2.0 and t - self._seen_ee_t > 0.3):
                 if self._switch_since is None:
                     self._start_backoff(t, "ball left the end-effector camera without a grab")
                     return
@@ -321,11 +330,15 @@ class GrabberAgent(Agent):
                 self.send(BodyVelocityCommand(t, self.last_command.v_B, 0.0))
             return
         self._last_ee_range = ee.estimate.range_m
-        self._terminal(t, st, ee, closing=True)
+        speed = self._terminal(t, st, ee, closing=True)[1]
+        # When the ball reaches the basket's switch at the speed it is closing at now.
+        to_go = max(self._last_ee_range - self._switch_ahead_of_ee_cam, 0.0)
+        self._ball_due_t = t + to_go / max(speed, _MIN_CLOSING_MPS)
 
-    def _terminal(self, t, st, ee, closing: bool) -> float:
+    def _terminal(self, t, st, ee, closing: bool) -> tuple[float, float]:
         """Line the ring up with the ball and, when ``closing``, put it through at the closing
-        speed; returns the distance of the ball from the run-in line through the ring (m).
+        speed; returns the distance of the ball from the run-in line through the ring (m) and
+        the speed commanded along it relative to the ball (m/s).
 
         The ball's offset from the ring centre is taken in the world frame, from the
         end-effector camera's range-and-bearing estimate and its pose at the frame, so the
@@ -375,7 +388,7 @@ class GrabberAgent(Agent):
         wmax = math.radians(self.cfg.guidance.max_yaw_rate_deg_s)
         yaw_rate = max(-wmax, min(wmax, math.remainder(math.atan2(b[1], b[0]) - yaw_f, 2 * math.pi)))
         self.send(BodyVelocityCommand(t, v_H, yaw_rate))
-        return float(np.linalg.norm(across))
+        return float(np.linalg.norm(across)), speed
 
     def _egress(self, t, st, body, ee) -> None:
         since = t - self._switch_since
@@ -407,12 +420,14 @@ class GrabberAgent(Agent):
             else:
                 self.set_state(t, GrabberState.TRACK, "retry")
             return
-        # Straight back at the ball's pace plus 1 m/s, holding height: away from the target
-        # drone without losing the ball below the camera's view.
+        # Straight back at the ball's pace plus 1 m/s, and first down under the rod's end as
+        # after a grab: a ball knocked off leaves its rod swinging at the propellers' height.
+        # Then holding height, so as not to lose the ball below the camera's view.
         v_ball = self._ball_velocity(t)
         c, s = math.cos(st.yaw), math.sin(st.yaw)
         fwd_ball = c * v_ball[0] + s * v_ball[1]
-        self.send(BodyVelocityCommand(t, np.array([min(fwd_ball, 0.0) - 1.0, 0.0, 0.0]), 0.0))
+        sink = self.mc.egress_sink_mps if t - self.state_since < self.mc.egress_sink_s else 0.0
+        self.send(BodyVelocityCommand(t, np.array([min(fwd_ball, 0.0) - 1.0, 0.0, -sink]), 0.0))
 
     def _land(self, t, st, body, ee) -> None:
         if self.vehicle.mode() == FlightMode.LANDED:

@@ -20,9 +20,17 @@ position, velocity and attitude errors are such a process passed through that la
 smoothed error has the configured sigma and falls to 1/e of its autocorrelation at the
 configured tau.  The gyro's bias and noise are the sensor's own and are not smoothed.
 
-Simplification: the position and velocity errors are independent processes here.  In a real EKF
-they are coupled (a velocity error integrates into the position, and GNSS position fixes pull both
-back); independent processes give each its right size and time scale, not their cross-correlation.
+Position and velocity errors are coupled as in an EKF: between fixes its position is the integral
+of its velocity, so the velocity error carries the position off, and the fixes pull it back with
+the filter's position time constant T (``position_pull_tau_s``).  The position error is the fixes'
+own slow wander plus that drift q (:class:`VelocityDrift`):
+
+    dq/dt = e_v - q / T
+
+Over the second of a run-in the position estimate therefore moves as the velocity estimate says,
+and a target's position measured from it carries the vehicle's velocity error as well: the two
+cancel in a velocity command fed forward from it, as they do in flight.  (Independent processes
+would have a vehicle that drifts from a target whose measured motion does not show it.)
 """
 
 from __future__ import annotations
@@ -130,6 +138,29 @@ class SmoothedGaussMarkov:
         return self.y
 
 
+class VelocityDrift:
+    """The position error a velocity error integrates into, pulled back by the fixes.
+
+    Per axis, dq/dt = e_v - q / T with e_v held over each step (exact for it):
+
+        q[k+1] = g q[k] + T (1 - g) e_v[k+1],   g = exp(-dt / T)
+
+    started from zero: the drift builds up from the velocity error within T, during the take-off.
+    """
+
+    def __init__(self, tau_s: float, dt_s: float) -> None:
+        if not tau_s > 0 or not dt_s > 0:
+            raise ValueError(f"need tau > 0 and dt > 0; got tau {tau_s}, dt {dt_s}")
+        self._g = math.exp(-dt_s / tau_s)
+        self._h = tau_s * -math.expm1(-dt_s / tau_s)
+        self.q = np.zeros(3)
+
+    def step(self, e_v: np.ndarray) -> np.ndarray:
+        """Advance one step under the velocity error ``e_v`` (3,) and return the drift (3,)."""
+        self.q = self._g * self.q + self._h * e_v
+        return self.q
+
+
 class OwnStateError(NamedTuple):
     """The estimator's error in one control period (estimate minus truth)."""
 
@@ -160,6 +191,7 @@ class EstimatorErrors:
         tau = [p.horizontal_tau_s] * 2 + [p.vertical_tau_s] + [p.velocity_tau_s] * 3 \
             + [p.roll_pitch_tau_s] * 2 + [p.yaw_tau_s]
         self._estimate = SmoothedGaussMarkov(sigma, tau, p.output_tau_s, dt_s, rng)
+        self._drift = VelocityDrift(p.position_pull_tau_s, dt_s)
         self._bias = GaussMarkov([d(p.gyro_bias_sigma_deg_s)] * 3, [p.gyro_bias_tau_s] * 3, dt_s, rng)
         # White noise of density N sampled once per period dt has the standard deviation
         # N / sqrt(dt) (the discretisation of PX4's gazebo_imu_plugin).
@@ -168,8 +200,10 @@ class EstimatorErrors:
 
     def step(self) -> OwnStateError:
         """Advance one control period and return the errors for it."""
-        x = self._estimate.step().tolist()
+        y = self._estimate.step()
+        x = y.tolist()
+        q = self._drift.step(y[3:6]).tolist()
         g = self._bias.step().tolist()
         w = (self._gyro_white * self._rng.normal(size=3)).tolist()
-        return OwnStateError((x[0], x[1], x[2]), (x[3], x[4], x[5]), (x[6], x[7], x[8]),
+        return OwnStateError((x[0] + q[0], x[1] + q[1], x[2] + q[2]), (x[3], x[4], x[5]), (x[6], x[7], x[8]),
                              (g[0] + w[0], g[1] + w[1], g[2] + w[2]))

@@ -20,6 +20,7 @@ from aircatch.errors import AircatchError
 from aircatch.messages import CameraObservation
 from aircatch.perception.cascade import BallCascade
 from aircatch.sensors.camera_pose import CameraPose
+from aircatch.sensors.image_degradation import Degradation, apply_degradation
 from aircatch.world.cameras import CameraRig
 
 log = logging.getLogger(__name__)
@@ -40,6 +41,9 @@ class RenderedBallCamera:
         camera's true pose.
     pipeline : the cascade that processes each frame (ball detector only if None).
     keep_image : put the rendered image in the observation (for videos).
+    degradation : what the camera does to every frame after the optics (blur, exposure, noise),
+        held for the run as a camera's focus and exposure are; None: clean renders.
+    rng : the source of the degradation's noise (needed with a degradation).
 
     Attributes
     ----------
@@ -49,9 +53,14 @@ class RenderedBallCamera:
     """
 
     def __init__(self, rig: CameraRig, name: str, rate_hz: float, pose: Callable[[float], CameraPose],
-                 pipeline: BallCascade | None = None, keep_image: bool = True) -> None:
+                 pipeline: BallCascade | None = None, keep_image: bool = True,
+                 degradation: Degradation | None = None, rng: np.random.Generator | None = None) -> None:
         if not rate_hz > 0:
             raise ValueError(f"rate_hz must be positive, got {rate_hz}")
+        if degradation is not None and rng is None:
+            raise ValueError("a degradation needs an rng for its noise")
+        self.degradation = degradation
+        self._rng = rng
         self.rig = rig
         self.name = name
         self.rate_hz = float(rate_hz)
@@ -87,9 +96,11 @@ class RenderedBallCamera:
         except Exception as e:  # noqa: BLE001
             self._failed("render", e)
             return CameraObservation(detections=(), intrinsics=self.K, **posed)
-        image = frame.image if self.keep_image else None
+        pixels = frame.image if self.degradation is None else \
+            apply_degradation(frame.image, self._rng, self.degradation)
+        image = pixels if self.keep_image else None
         try:
-            res = self.pipeline.process(frame.image, frame.intrinsics, t, est.R_WC.T @ _DOWN_W)
+            res = self.pipeline.process(pixels, frame.intrinsics, t, est.R_WC.T @ _DOWN_W)
         except (AircatchError, cv2.error, ValueError, FloatingPointError) as e:
             self._failed("pipeline", e)
             return CameraObservation(detections=(), intrinsics=frame.intrinsics, image=image, **posed)
