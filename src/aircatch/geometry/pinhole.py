@@ -7,6 +7,8 @@ pixel, u to the right, v down.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from aircatch.messages import CameraIntrinsics
@@ -99,10 +101,21 @@ def sphere_image_circle(K: CameraIntrinsics, R_WC: np.ndarray, p_WC: np.ndarray,
 
 def sphere_ellipse(theta: float, alpha: float) -> tuple[float, float]:
     """Distance of the ellipse centre from the principal point and mean semi-axis, both on the
-    unit-focal image plane, of a sphere seen at angle ``theta`` with angular radius ``alpha``."""
-    lo, hi = np.tan(theta - alpha), np.tan(theta + alpha)
-    # Outside the domain (the sphere's cone reaching 90 degrees off axis) this is NaN, which
-    # the callers check for; no warning for it.
-    with np.errstate(invalid="ignore"):
-        minor = np.sin(alpha) / np.sqrt(np.cos(theta) ** 2 - np.sin(alpha) ** 2)
-    return float(0.5 * (hi + lo)), float(0.5 * (0.5 * (hi - lo) + minor))
+    unit-focal image plane, of a sphere seen at angle ``theta`` with angular radius ``alpha``.
+
+    Plain floats and :mod:`math` (the same libm results as numpy's, at a fraction of the cost):
+    the range inversion calls this tens of thousands of times per mission.
+    """
+    lo, hi = math.tan(theta - alpha), math.tan(theta + alpha)
+    sin_a = math.sin(alpha)
+    # ``** 2`` rather than ``x * x``: libm's pow, as numpy's scalar power, so the bits do not move.
+    den2 = math.cos(theta) ** 2 - sin_a ** 2
+    # Outside the domain (the sphere's cone reaching 90 degrees off axis) this is NaN (inf at
+    # its edge), which the callers check for; math would raise where numpy gave those.
+    if den2 > 0.0:
+        minor = sin_a / math.sqrt(den2)
+    elif den2 == 0.0 and sin_a != 0.0:
+        minor = math.copysign(math.inf, sin_a)
+    else:
+        minor = math.nan
+    return 0.5 * (hi + lo), 0.5 * (0.5 * (hi - lo) + minor)

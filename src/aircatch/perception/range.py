@@ -9,6 +9,8 @@ the view is not placed several per cent too far.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from aircatch.errors import InvalidStateError
@@ -49,29 +51,72 @@ def ball_in_camera(K: CameraIntrinsics, u: float, v: float, d_px: float, diamete
     Solves sphere_image_circle(...) = (u, v, d) for the direction and the angular radius of the
     sphere by Newton's method, started from the on-axis answer.
     """
+    return np.array(_ball_in_camera(K, u, v, d_px, diameter_m))
+
+
+def _ball_in_camera(K: CameraIntrinsics, u: float, v: float, d_px: float,
+                    diameter_m: float) -> tuple[float, float, float]:
+    """:func:`ball_in_camera` as a tuple, on plain floats: a mission calls it some 60,000 times
+    (with the Jacobian of :func:`estimate_ball`), where small numpy arrays cost far more than
+    the arithmetic.  Every operation is the one the numpy form did, in the same order, so the
+    results are the same to the bit."""
     if not d_px > 0:
         raise InvalidStateError(f"apparent diameter must be positive, got {d_px} px")
     xn, yn = (u - K.cx) / K.fx, (v - K.cy) / K.fy
-    target = np.array([np.hypot(xn, yn), d_px / (2.0 * K.fy)])
-    z0 = np.array([np.arctan(target[0]), np.arctan(target[1])])  # (theta, alpha), on-axis answer
-    z = z0.copy()
+    # numpy's hypot is libm's; math.hypot rounds differently in the last bit.
+    rho_t, half_t = float(np.hypot(xn, yn)), d_px / (2.0 * K.fy)
+    theta0, alpha0 = math.atan(rho_t), math.atan(half_t)  # the on-axis answer
+    theta, alpha = theta0, alpha0
+    h = 1e-7
     for _ in range(20):
-        g = np.array(sphere_ellipse(*z)) - target
-        if np.max(np.abs(g)) < 1e-12:
+        g0, g1 = sphere_ellipse(theta, alpha)
+        g0, g1 = g0 - rho_t, g1 - half_t
+        if abs(g0) < 1e-12 and abs(g1) < 1e-12:
             break
-        h = 1e-7
-        J = np.column_stack([(np.array(sphere_ellipse(z[0] + h, z[1])) - target - g) / h,
-                             (np.array(sphere_ellipse(z[0], z[1] + h)) - target - g) / h])
-        z = z - np.linalg.solve(J, g)
+        # Forward differences: column k of the Jacobian is (f(z + h e_k) - target - g) / h.
+        a0, a1 = sphere_ellipse(theta + h, alpha)
+        b0, b1 = sphere_ellipse(theta, alpha + h)
+        d0, d1 = _solve_2x2((a0 - rho_t - g0) / h, (b0 - rho_t - g0) / h,
+                            (a1 - half_t - g1) / h, (b1 - half_t - g1) / h, g0, g1)
+        theta, alpha = theta - d0, alpha - d1
         # Keep the iterate where the model is defined: sphere wholly in front of the camera.
-        z[1] = np.clip(z[1], 1e-9, np.pi / 2 - 1e-6)
-        z[0] = np.clip(z[0], 0.0, np.pi / 2 - z[1] - 1e-6)
+        alpha = _clip(alpha, 1e-9, math.pi / 2 - 1e-6)
+        theta = _clip(theta, 0.0, math.pi / 2 - alpha - 1e-6)
     # Near the edge of the model's domain (a big ball far off-axis) Newton can step out of
     # it; the on-axis answer is then the best there is.
-    theta, alpha = z if np.all(np.isfinite(z)) else z0
-    r = 0.5 * diameter_m / np.sin(alpha)
-    phi = np.arctan2(yn, xn)
-    return r * np.array([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)])
+    if not (math.isfinite(theta) and math.isfinite(alpha)):
+        theta, alpha = theta0, alpha0
+    r = 0.5 * diameter_m / math.sin(alpha)
+    phi = math.atan2(yn, xn)
+    s = math.sin(theta)
+    return r * (s * math.cos(phi)), r * (s * math.sin(phi)), r * math.cos(theta)
+
+
+def _solve_2x2(a00: float, a01: float, a10: float, a11: float, b0: float, b1: float) -> tuple[float, float]:
+    """x of [[a00, a01], [a10, a11]] x = (b0, b1), with LAPACK's arithmetic as numpy's solve
+    runs it (OpenBLAS getrf/getrs: partial pivoting, the column scaled by the pivot's
+    reciprocal), so that the Newton iterates are the bits they were.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        For a singular matrix, as numpy.linalg.solve.
+    """
+    if abs(a10) > abs(a00):
+        a00, a01, a10, a11, b0, b1 = a10, a11, a00, a01, b1, b0
+    if a00 == 0.0:
+        raise np.linalg.LinAlgError("Singular matrix")
+    m = a10 * (1.0 / a00)
+    u11 = a11 - m * a01
+    if u11 == 0.0:
+        raise np.linalg.LinAlgError("Singular matrix")
+    x1 = (b1 - m * b0) / u11
+    return (b0 - x1 * a01) / a00, x1
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """numpy's clip of a float: NaN stays NaN, and hi wins where lo > hi."""
+    return x if x != x else min(max(x, lo), hi)
 
 
 def estimate_ball(K: CameraIntrinsics, t: float, uvd: np.ndarray, cov_uvd: np.ndarray,
@@ -93,13 +138,16 @@ def estimate_ball(K: CameraIntrinsics, t: float, uvd: np.ndarray, cov_uvd: np.nd
     -------
     BallEstimate; uncertainties are propagated to first order (numerical Jacobian).
     """
-    uvd = np.asarray(uvd, float)
-    p_C = ball_in_camera(K, *uvd, diameter_m)
+    c = [float(x) for x in np.asarray(uvd, float)]
+    p_C = np.array(_ball_in_camera(K, *c, diameter_m))
     J = np.empty((3, 3))
+    step = 1e-3 * max(1.0, c[2])
     for k in range(3):
-        h = np.zeros(3)
-        h[k] = 1e-3 * max(1.0, uvd[2])
-        J[:, k] = (ball_in_camera(K, *(uvd + h), diameter_m) - ball_in_camera(K, *(uvd - h), diameter_m)) / (2 * h[k])
+        # Central differences; x + 0.0 and x - 0.0 on the other components, as the vector form.
+        h = [step if i == k else 0.0 for i in range(3)]
+        plus = _ball_in_camera(K, *(x + e for x, e in zip(c, h)), diameter_m)
+        minus = _ball_in_camera(K, *(x - e for x, e in zip(c, h)), diameter_m)
+        J[:, k] = [(a - b) / (2 * step) for a, b in zip(plus, minus)]
     cov_C = J @ cov_uvd @ J.T
     r = float(np.linalg.norm(p_C))
     grad_r = p_C @ J / r  # dr/d(u, v, d) = (p_C / r)' dp_C/d(u, v, d)
