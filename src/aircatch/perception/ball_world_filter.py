@@ -1,16 +1,16 @@
 """Constant-velocity Kalman filter of the ball in the world frame, fed by a UAV's own range-and-
-bearing estimates and by the other UAVs' reports.  filterpy's KalmanFilter does the algebra; the
-process noise is a white-acceleration model whose strength covers the target drone's
-manoeuvres and the ball's swing."""
+bearing estimates and by the other UAVs' reports.  :mod:`aircatch.perception.kalman` does the
+algebra; the process noise is a white-acceleration model whose strength covers the target
+drone's manoeuvres and the ball's swing."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from aircatch.errors import InvalidStateError
+from aircatch.perception.kalman import KalmanFilter
 
 
 class BallWorldFilter:
@@ -58,11 +58,10 @@ class BallWorldFilter:
         if not (np.all(np.isfinite(p_W)) and np.all(np.isfinite(cov_p))):
             raise InvalidStateError("ball measurement holds a non-finite value")
         if self.kf is None:
-            kf = KalmanFilter(dim_x=6, dim_z=3)
-            kf.x = np.concatenate([p_W, v_W if v_W is not None else np.zeros(3)])
-            kf.P = np.diag([*np.diag(cov_p), *([4.0] * 3 if cov_v is None else np.diag(cov_v))])
-            kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])
-            self.kf, self.t, self.last_update_t = kf, t, t
+            self.kf = KalmanFilter(np.concatenate([p_W, v_W if v_W is not None else np.zeros(3)]),
+                                   np.diag([*np.diag(cov_p), *([4.0] * 3 if cov_v is None else np.diag(cov_v))]),
+                                   np.hstack([np.eye(3), np.zeros((3, 3))]))
+            self.t, self.last_update_t = t, t
             return
         if t < self.t:
             age = self.t - t

@@ -4,10 +4,10 @@ State x = [u, v, d, du, dv, dd]: image position (px), apparent diameter (px) and
 (px/s), constant-velocity model stepped at the camera rate.  The rates are the derivative terms
 x_i-dot and y_i-dot of eqs. 1-2, and dd gives r-dot of eq. 3 through the range model.
 
-filterpy's KalmanFilter fits: the model is linear, the state small, and its predict/update carry
-the textbook equations; F and Q are rebuilt each step because dt follows the frame times.  The
-association gate is computed here from its prior covariance, because filterpy only exposes the
-Mahalanobis distance after an update, when it is too late to reject the measurement.
+A linear Kalman filter fits (:mod:`aircatch.perception.kalman`, filterpy's algebra): the model is
+linear, the state small, and its predict/update carry the textbook equations; F and Q are rebuilt
+each step because dt follows the frame times.  The association gate is computed here from the
+prior covariance, before the update, when the measurement can still be rejected.
 """
 
 from __future__ import annotations
@@ -15,13 +15,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from aircatch.errors import InvalidStateError
 from aircatch.messages import BallDetection, BallTrack, TrackState
+from aircatch.perception.kalman import KalmanFilter
 
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])
+
+
+def _chi2_ppf_3(p: float) -> float:
+    """Quantile of the chi-square distribution with 3 degrees of freedom: scipy.stats.chi2.ppf's
+    own formula, without importing scipy.stats (seconds, before a mission's first step)."""
+    return float(2 * gammaincinv(1.5, p))
 
 
 @dataclass(frozen=True)
@@ -74,8 +80,8 @@ class BallTracker:
 
     def __init__(self, params: BallTrackerParams | None = None) -> None:
         self.params = params or BallTrackerParams()
-        self._gate = chi2.ppf(self.params.gate_prob, 3)
-        self._coast_gate = chi2.ppf(self.params.coast_gate_prob, 3)
+        self._gate = _chi2_ppf_3(self.params.gate_prob)
+        self._coast_gate = _chi2_ppf_3(self.params.coast_gate_prob)
         self._kf: KalmanFilter | None = None
         self._t: float | None = None
         self._next_id = 1
@@ -132,13 +138,10 @@ class BallTracker:
             return None
         det = max(detections, key=lambda d: d.score)
         p = self.params
-        kf = KalmanFilter(dim_x=6, dim_z=3)
-        kf.x = np.array([det.u, det.v, det.diameter_px, 0.0, 0.0, 0.0])
-        kf.P = np.zeros((6, 6))
-        kf.P[:3, :3] = self._R(det)
-        kf.P[3:, 3:] = np.diag([p.init_rate_sigma_uv, p.init_rate_sigma_uv, p.init_rate_sigma_d]) ** 2
-        kf.H = _H.copy()
-        self._kf = kf
+        P = np.zeros((6, 6))
+        P[:3, :3] = self._R(det)
+        P[3:, 3:] = np.diag([p.init_rate_sigma_uv, p.init_rate_sigma_uv, p.init_rate_sigma_d]) ** 2
+        self._kf = KalmanFilter(np.array([det.u, det.v, det.diameter_px, 0.0, 0.0, 0.0]), P, _H)
         self._id = self._next_id
         self._next_id += 1
         self._state = TrackState.TENTATIVE
