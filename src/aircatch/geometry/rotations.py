@@ -36,16 +36,27 @@ def camera_in_body(pitch_up_deg: float, on_end_effector: bool, basket_tilt_deg: 
 
 def level_rotation(R_WC: np.ndarray) -> np.ndarray:
     """Axes of a virtual camera at the same place looking the same way horizontally but level
-    (no pitch, no roll): the frame in which image errors do not move with the vehicle's tilt."""
-    f = np.array([R_WC[0, 2], R_WC[1, 2], 0.0])
-    n = np.linalg.norm(f)
+    (no pitch, no roll): the frame in which image errors do not move with the vehicle's tilt.
+
+    On floats: perception calls it on every frame.  The products and sums are numpy's (norm
+    and cross product of 3-vectors), zeros included, so the bits are theirs.
+    """
+    f0, f1, f2 = float(R_WC[0, 2]), float(R_WC[1, 2]), 0.0
+    n = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
     if n < 1e-6:
         # Looking straight up or down: keep the camera's own x as "right".
-        f = np.cross(R_WC[:, 0], [0.0, 0.0, 1.0])
-        n = np.linalg.norm(f)
-    f /= n
-    x = np.cross(f, [0.0, 0.0, 1.0])
-    return np.column_stack([x, np.cross(f, x), f])
+        f0, f1, f2 = _cross_z(float(R_WC[0, 0]), float(R_WC[1, 0]), float(R_WC[2, 0]))
+        n = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+    f0, f1, f2 = f0 / n, f1 / n, f2 / n
+    x0, x1, x2 = _cross_z(f0, f1, f2)
+    # y = f x x
+    y0, y1, y2 = f1 * x2 - f2 * x1, f2 * x0 - f0 * x2, f0 * x1 - f1 * x0
+    return np.array([[x0, y0, f0], [x1, y1, f1], [x2, y2, f2]])
+
+
+def _cross_z(a0: float, a1: float, a2: float) -> tuple[float, float, float]:
+    """a x (0, 0, 1), written out as the general cross product."""
+    return a1 * 1.0 - a2 * 0.0, a2 * 0.0 - a0 * 1.0, a0 * 0.0 - a1 * 0.0
 
 
 def quat_to_rows(q) -> tuple[float, ...]:
