@@ -105,7 +105,9 @@ class World:
         self._eq_ball = self._id(mujoco.mjtObj.mjOBJ_EQUALITY, BALL_ATTACH)
         if _FIRST_UAV + 2 * len(self.uav_names) > _PAIR_BASE:
             raise WorldError(f"at most {(_PAIR_BASE - _FIRST_UAV) // 2} UAVs, got {len(self.uav_names)}")
-        self._owner = self._geom_owners()
+        # A list, not an array: the contact checks index it per physics step with a handful of
+        # contacts, where numpy's per-call overhead would be most of their cost.
+        self._owner: list[int] = self._geom_owners().tolist()
         self._geom_names = [self._geom_name(g) for g in range(m.ngeom)]
 
         tg = scenario.target
@@ -137,7 +139,7 @@ class World:
         self._qacc = self.data.qacc
         mujoco.mj_forward(m, self.data)
         self._contact_gate = ContactGate(m, self.data, self.dt_control)
-        self._touching: set[int] = set(self._contact_codes())
+        self._touching: set[int] = set(self._pair_codes(self._contact_geoms()))
         # A UAV touching the ground is an event only once it has flown: standing on the ground
         # at the start, as its feet settle, is not.
         self._airborne = {name: False for name in self.uav_names}
@@ -441,26 +443,25 @@ class World:
             self.events.append(Event(self.t, EventKind.BALL_RELEASED, BALL,
                                      f"pulled off with {force:.2f} N", force))
 
-    def _pair_codes(self) -> np.ndarray:
-        """The owner-pair code of each current contact, (ncon,)."""
+    def _contact_geoms(self) -> list[list[int]]:
+        """The geom pair of each current contact, in MuJoCo's order."""
         d = self.data
-        o = self._owner[d.contact.geom[:d.ncon]]
-        return np.minimum(o[:, 0], o[:, 1]) * _PAIR_BASE + np.maximum(o[:, 0], o[:, 1])
+        return d.contact.geom[:d.ncon].tolist()
 
-    def _contact_codes(self) -> list[int]:
-        if self.data.ncon == 0:
-            return []
-        return np.unique(self._pair_codes()).tolist()
+    def _pair_codes(self, geoms: list[list[int]]) -> list[int]:
+        """The owner-pair code of each contact of ``geoms``."""
+        o = self._owner
+        return [min(o[g1], o[g2]) * _PAIR_BASE + max(o[g1], o[g2]) for g1, g2 in geoms]
 
     def _check_contacts(self) -> None:
-        now = set(self._contact_codes())
+        geoms = self._contact_geoms()
+        codes = self._pair_codes(geoms)
+        now = set(codes)
         new = now - self._touching
         if new:
-            codes = self._pair_codes()
-            geoms = self.data.contact.geom[:self.data.ncon]
             for code in sorted(new):
                 # The first contact of the pair names the geoms that touched.
-                g1, g2 = (int(g) for g in geoms[int(np.argmax(codes == code))])
+                g1, g2 = geoms[codes.index(code)]
                 lo, hi = divmod(code, _PAIR_BASE)
                 if self._owner[g1] != lo:
                     g1, g2 = g2, g1
