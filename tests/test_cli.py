@@ -55,6 +55,17 @@ def test_bench_world_reports_figures():
 
 
 @pytest.mark.slow
+def test_bench_mission_reports_figures(capsys):
+    assert main(["bench", "mission", "--trials", "1", "--first-seed", "2", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["scenario"] == "static" and r["camera"] == "model" and r["import_s"] >= 0
+    (m,) = r["missions"]
+    # Seed 2 is a capture (as in the run command's test below): the whole mission was flown.
+    assert m["seed"] == 2 and m["cause"] == "captured" and m["sim_s"] > 10
+    assert m["rtf"] > 0 and m["rtf_cpu"] > 0 and r["rtf_median"] == m["rtf"]
+
+
+@pytest.mark.slow
 def test_run_command_writes_the_outputs_folder(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", "static", "--seed", "2", "--no-video", "--out", str(out), "--json"]) == 0

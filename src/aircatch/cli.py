@@ -153,6 +153,19 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                   f"{r['with_cameras_rtf']:.2f}x real time (blocks {lo:.2f}-{hi:.2f}x; "
                   f"{r['with_cameras_rtf_cpu']:.2f}x of CPU time; {r['render_ms_per_frame']:.1f} ms per frame)")
         return 0
+    if args.what == "mission":
+        from aircatch.experiments.bench_mission import bench_mission
+
+        r = bench_mission(args.scenario, list(range(args.first_seed, args.first_seed + args.trials)))
+        if args.json:
+            print(json.dumps(r, indent=2))
+        else:
+            print(f"{r['scenario']}, camera {r['camera']}, one process: mission code imported in {r['import_s']:.1f} s")
+            for m in r["missions"]:
+                print(f"  seed {m['seed']}: {m['sim_s']:.1f} s simulated in {m['wall_s']:.1f} s = {m['rtf']:.1f}x "
+                      f"real time ({m['rtf_cpu']:.1f}x of CPU time; {m['cause']})")
+            print(f"median {r['rtf_median']:.1f}x real time ({r['rtf_cpu_median']:.1f}x of CPU time)")
+        return 0
     raise AircatchError(f"unknown benchmark {args.what!r}")
 
 
@@ -505,8 +518,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=_cmd_fit)
 
     s = sub.add_parser("bench", help="benchmarks that print figures")
-    s.add_argument("what", choices=["world", "perception"])
+    s.add_argument("what", choices=["world", "perception", "mission"])
     s.add_argument("--frames", type=int, default=300, help="frames to time (perception)")
+    s.add_argument("--scenario", default="static", help="scenario to fly (mission; default static)")
+    s.add_argument("--trials", type=int, default=3, help="missions to fly one after another (mission)")
+    s.add_argument("--first-seed", type=int, default=0, help="seed of the first mission (mission)")
     s.add_argument("--seconds", type=float, default=120.0, help="simulated seconds to time (world)")
     s.add_argument("--render-seconds", type=float, default=10.0,
                    help="simulated seconds to time with the cameras rendering")
