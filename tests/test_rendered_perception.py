@@ -25,6 +25,7 @@ from aircatch.perception.range import estimate_from_detection, estimate_from_tra
 from aircatch.perception.tracker import BallTracker
 from aircatch.sensors.camera_kind import CameraKind
 from aircatch.sensors.camera_model import ModelBallCamera, load_camera_model_params
+from aircatch.sensors.image_degradation import Degradation
 from aircatch.sensors.rendered_camera import RenderedBallCamera
 from aircatch.world.cameras import CameraRig
 from conftest import scenario as make_scenario
@@ -240,9 +241,12 @@ def test_rendered_and_model_cameras_in_a_running_simulation():
                             np.random.default_rng(0), pose)
     broken = RenderedBallCamera(BrokenRig(rig, "raise"), "grabber_body", 30.0, pose)
     empty = RenderedBallCamera(BrokenRig(rig, "empty"), "grabber_body", 30.0, pose)
-    got_r, got_m = [], []
+    # A camera whose sensor adds 4 grey levels of noise to every frame (no blur, exposure right).
+    noisy = RenderedBallCamera(rig, "grabber_body", 30.0, pose, BallCascade(),
+                               degradation=Degradation(None, None, 4.0), rng=np.random.default_rng(2))
+    got_r, got_m, got_n = [], [], []
     for _ in range(51):  # 0.5 s at the 100 Hz control rate, frames at the first tick of each
-        for cam, out in ((rendered, got_r), (model, got_m), (broken, None), (empty, None)):
+        for cam, out in ((rendered, got_r), (model, got_m), (broken, None), (empty, None), (noisy, got_n)):
             obs = cam.observe(sim.t)
             if obs is not None and out is not None:
                 out.append(obs)
@@ -256,6 +260,12 @@ def test_rendered_and_model_cameras_in_a_running_simulation():
     assert len(pairs) >= 14
     assert all(math.hypot(a.u - b.u, a.v - b.v) < 1.0 and abs(a.diameter_px - b.diameter_px) < 1.0
                for a, b in pairs)
+    # The degraded camera sees the same scene through its noise, and still finds the ball.
+    diff = np.concatenate([n.image.astype(float) - r.image for n, r in zip(got_n, got_r)])
+    assert np.std(diff) == pytest.approx(4.0, rel=0.1)
+    assert sum(1 for n in got_n if n.detections) >= 14
+    with pytest.raises(ValueError, match="needs an rng"):
+        RenderedBallCamera(rig, "grabber_body", 30.0, pose, degradation=Degradation(None, None, 4.0))
     # Failed renders and empty frames cost their frames only, and are counted.
     assert broken.n_frames == 16 and broken.failures == {"render:RuntimeError": 16}
     assert empty.n_failures == 16 and "pipeline:FrameError" in empty.failures
