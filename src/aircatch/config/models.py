@@ -469,8 +469,11 @@ class GrabberMissionConfig(StrictModel):
     align_range_m: Pos = 2.5
     align_tolerance_m: Pos = 0.06
     align_settle_s: Pos = 0.5
-    # Time constant of the low-pass on the ball velocity fed forward (s).
+    # Time constant of the low-pass on the ball velocity fed forward (s) ...
     ball_velocity_filter_s: Pos = 1.0
+    # ... and in the terminal phase (s), where the end-effector camera sees the ball from a
+    # few metres and our own velocity error, which it carries, must reach the command in time.
+    terminal_velocity_filter_s: Pos = 0.3
     # Speed of the gentle braking once the ball is in the basket (m/s^2).
     egress_decel_mps2: Pos = 0.5
     # From the moment the grab switch first closes, and from the start of a back-off, the

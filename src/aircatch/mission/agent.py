@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from aircatch.config.models import UavConfig
+from aircatch.guidance.ball_feedforward import BallFeedForward
 from aircatch.guidance.image_pd import ImageTarget
 from aircatch.messages import BodyVelocityCommand, PeerState, PositionCommand
 from aircatch.mission.comms import MessageBus
@@ -57,8 +58,7 @@ class Agent:
         self.bus.register(self.name)
         self._next_guidance = 0.0
         self.last_command: BodyVelocityCommand | None = None
-        # The ball's velocity as fed forward (m/s, world): see low_passed_ball_velocity.
-        self._v_ball = np.zeros(3)
+        self.ball_ff = BallFeedForward()
         self.camera_failures = 0
         self.peers = PeerTable(cfg.separation)
         self._next_broadcast = 0.0
@@ -74,6 +74,7 @@ class Agent:
                 self.perception.ingest(obs)
         if t + 1e-9 >= self._next_guidance:
             self._next_guidance += self.dt
+            self.ball_ff.own_state(self.vehicle.state())
             for msg in self.bus.receive(t, self.name):
                 if isinstance(msg, PeerState):
                     self.peers.ingest(msg)
@@ -109,14 +110,10 @@ class Agent:
         """This UAV keeps its course and the others give way to it (see the separation guard)."""
         return False
 
-    def low_passed_ball_velocity(self, v_W: np.ndarray, tau_s: float) -> np.ndarray:
-        """The ball velocity to feed forward: ``v_W`` (the world filter's) through a first-order
-        low-pass of time constant ``tau_s``, stepped once per guidance period.  Its range-wise
-        component carries the lag of the range estimate, which moves with our own motion; fed
-        forward raw it closes a loop that makes the vehicle surge back and forth."""
-        a = min(1.0, self.dt / tau_s)
-        self._v_ball = (1 - a) * self._v_ball + a * v_W
-        return self._v_ball
+    def low_passed_ball_velocity(self, v_W: np.ndarray, tau_s: float, own_view: bool = True) -> np.ndarray:
+        """The ball velocity to feed forward: ``v_W`` (the world filter's) in the velocity
+        loop's frame, low-passed with time constant ``tau_s`` (:mod:`aircatch.guidance.ball_feedforward`)."""
+        return self.ball_ff.velocity(v_W, tau_s, self.dt, own_view)
 
     def set_state(self, t: float, state: enum.Enum, why: str = "") -> None:
         if state != self.state:

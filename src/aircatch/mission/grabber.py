@@ -22,7 +22,6 @@ from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, Posit
 from aircatch.mission.agent import Agent, image_target
 from aircatch.vehicle.interface import FlightMode
 
-_HORIZONTAL = np.array([1.0, 1.0, 0.0])
 # Body radius of our UAV and of the target drone, propellers included (m): for the clearance.
 _OWN_RADIUS = 0.36
 _TARGET_RADIUS = 0.28
@@ -92,6 +91,8 @@ class GrabberAgent(Agent):
         self._seen_body_t = -math.inf
         self._egress_v0 = 0.0
         self._v_target = np.zeros(3)
+        # The ball velocity the terminal phase last fed forward (m/s, world).
+        self._v_fed = np.zeros(3)
         self._closed_s = 0.0
         self._search_origin = None
         self._started = False
@@ -297,7 +298,7 @@ class GrabberAgent(Agent):
             self._closed_s = 0.0
             # The target's velocity as last seen with the ball on it: from now on the "ball"
             # the cameras see is in our own basket.
-            self._v_target = self._v_ball.copy()
+            self._v_target = self._v_fed.copy()
             self._egress_v0 = self._heading_speed(st, st.v_W - self._v_target)
         if self._switch_since is not None:
             # A ball settling in the basket as the grabber sinks opens the switch for moments:
@@ -371,10 +372,15 @@ class GrabberAgent(Agent):
         along = float(e @ fwd)
         across = e - fwd * along
         c, s = math.cos(st.yaw), math.sin(st.yaw)
-        # Horizontal only: the ball's height changes with the square of its swing, a few
-        # centimetres, while the filter's vertical rate follows the range errors of a camera
-        # whose own height and pitch are moving, and fed forward it held the ring 20 cm off.
-        v_ball = self._ball_velocity(t) * _HORIZONTAL
+        # All three axes, in the velocity loop's frame (guidance/ball_feedforward.py).  Across
+        # the line low-passed less than while tracking: the ball's apparent velocity carries
+        # our own velocity error, which the correction across the line alone would leave as an
+        # offset of e_v / align_gain.  Along it as slowly as while tracking: there it carries
+        # the range's lag, and a surge pitches the ring off the line as the ball comes in.
+        v_slow = self._ball_velocity(t)
+        v_fast = self._ball_velocity(t, self.mc.terminal_velocity_filter_s)
+        v_ball = v_fast + fwd * float((v_slow - v_fast) @ fwd)
+        self._v_fed = v_ball
         # The run-in's speed is ramped up: a step would pitch the vehicle and dip its height
         # just as the ring has to hold the line.
         ramp = min(1.0, (t - self.state_since) / self.mc.closing_ramp_s)
@@ -449,11 +455,14 @@ class GrabberAgent(Agent):
         self.vehicle.set_arm_extension(self.arm_out)
         self.set_state(t, GrabberState.BACKOFF, why)
 
-    def _ball_velocity(self, t) -> np.ndarray:
-        """The ball's velocity for feed-forward: the fresh world estimate's, low-passed."""
+    def _ball_velocity(self, t, tau_s: float | None = None) -> np.ndarray:
+        """The ball's velocity for feed-forward: the fresh world estimate's, low-passed with
+        ``tau_s`` (default the tracking filter's)."""
         fresh = self._fresh_estimate(t)
         v = fresh[1] if fresh is not None else np.zeros(3)
-        return self.low_passed_ball_velocity(v, self.mc.ball_velocity_filter_s)
+        own_view = t - max(self._seen_body_t, self._seen_ee_t) < self.mc.lost_timeout_s
+        return self.low_passed_ball_velocity(v, self.mc.ball_velocity_filter_s if tau_s is None else tau_s,
+                                             own_view)
 
     @staticmethod
     def _heading_speed(st, v_W: np.ndarray) -> float:
