@@ -288,6 +288,8 @@ class GrabberAgent(Agent):
             self._aligned_since = t
         elif t - self._aligned_since >= self.mc.align_settle_s:
             self.attempts += 1
+            # Not due until the run-in has seen the ball: a previous attempt's times are past.
+            self._ball_due_t = math.inf
             self.set_state(t, GrabberState.APPROACH, f"attempt {self.attempts}")
 
     def _approach(self, t, st, body, ee) -> None:
