@@ -35,13 +35,19 @@ def sitl(make_scenario):
     srv.close()
 
 
-def _sim_wait(srv, pred, sim_s, what=""):
-    """Wait until pred() or sim_s of simulated time have passed (bounded in wall time too)."""
+def _sim_wait(srv, pred, sim_s, what="", conn=None):
+    """Wait until pred() or sim_s of simulated time have passed (bounded in wall time too).
+    With ``conn``, keep reading it meanwhile, as a ground station does: unread telemetry at four
+    times real time fills the socket's buffer within a second, and the next command's
+    COMMAND_ACK would be dropped on arrival."""
     t_end = srv.sim.t + sim_s
     wall_end = time.monotonic() + sim_s / SPEEDUP * 8 + 10  # a loaded machine runs slower
     while srv.sim.t < t_end and time.monotonic() < wall_end:
         if pred():
             return True
+        if conn is not None:
+            while conn.recv_match(blocking=False) is not None:
+                pass
         time.sleep(0.02)
     ok = pred()
     assert ok or not what, f"timed out waiting for {what} (simulation at {srv.sim.t:.1f} s)"
@@ -93,7 +99,7 @@ def test_endpoint_answers_documented_arducopter_messages(sitl):
         _recv(conn, "HEARTBEAT", cond=lambda m: m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
         conn.mav.command_long_send(1, 1, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 3.0)
         assert _ack(conn, mav.MAV_CMD_NAV_TAKEOFF) == mav.MAV_RESULT_ACCEPTED
-        _sim_wait(srv, lambda: veh.mode() == FlightMode.HOLD, 10.0, "take-off")
+        _sim_wait(srv, lambda: veh.mode() == FlightMode.HOLD, 10.0, "take-off", conn=conn)
         lp = _latest(conn, "LOCAL_POSITION_NED")
         # 3 m up is z = -3 in NED from the EKF origin, the ground point under the start
         # (the body's origin sits a gear height above it).
@@ -102,17 +108,17 @@ def test_endpoint_answers_documented_arducopter_messages(sitl):
         # "fly forward at 1m/s": frame 9, mask 3527; the UAV faces east (ENU yaw 0).
         p0 = veh.state().p_W
         conn.mav.set_position_target_local_ned_send(0, 1, 1, 9, 3527, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0)
-        _sim_wait(srv, lambda: False, 2.5)
+        _sim_wait(srv, lambda: False, 2.5, conn=conn)
         d = veh.state().p_W - p0
         assert d[0] > 1.0 and abs(d[1]) < 0.3 * d[0]
         # ArduCopter stops after 3 s without a new set-point.
-        _sim_wait(srv, lambda: False, 3.5)
+        _sim_wait(srv, lambda: False, 3.5, conn=conn)
         assert np.linalg.norm(veh.state().v_W) < 0.3
         # "rotate clock-wise at 10deg/sec": frame 1, mask 1479, yaw_rate +0.174.
         y0, t0 = _latest(conn, "ATTITUDE").yaw, srv.sim.t
         for _ in range(8):
             conn.mav.set_position_target_local_ned_send(0, 1, 1, 1, 1479, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0.174)
-            _sim_wait(srv, lambda: False, 0.25)
+            _sim_wait(srv, lambda: False, 0.25, conn=conn)
         y1 = _latest(conn, "ATTITUDE").yaw
         dy = math.remainder(y1 - y0, 2 * math.pi)
         assert 0.1 < dy < 0.174 * (srv.sim.t - t0 + 0.5) * 1.2  # clockwise: NED yaw grows
@@ -120,20 +126,20 @@ def test_endpoint_answers_documented_arducopter_messages(sitl):
         # Position target "fly 3 m forward of the current position", frame 9, mask 3576.
         p0 = veh.state().p_W
         conn.mav.set_position_target_local_ned_send(0, 1, 1, 9, 3576, 3, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
-        _sim_wait(srv, lambda: False, 5.0)
+        _sim_wait(srv, lambda: False, 5.0, conn=conn)
         fwd = np.array([math.cos(veh.state().yaw), math.sin(veh.state().yaw)])
         assert (veh.state().p_W - p0)[:2] @ fwd == pytest.approx(3.0, abs=0.4)
         # The arm's servo (channel 9): 1900 us is the full stroke.
         conn.mav.command_long_send(1, 1, mav.MAV_CMD_DO_SET_SERVO, 0, 9, 1900, 0, 0, 0, 0, 0)
         assert _ack(conn, mav.MAV_CMD_DO_SET_SERVO) == mav.MAV_RESULT_ACCEPTED
-        _sim_wait(srv, lambda: srv.sim.world.arm_extension("grabber") > 0.4, 4.0, "arm out")
+        _sim_wait(srv, lambda: srv.sim.world.arm_extension("grabber") > 0.4, 4.0, "arm out", conn=conn)
         conn.mav.command_long_send(1, 1, 12345, 0, 0, 0, 0, 0, 0, 0, 0)
         assert _ack(conn, 12345) == mav.MAV_RESULT_UNSUPPORTED
         # LAND: descends, disarms on the ground.
         conn.mav.command_long_send(1, 1, mav.MAV_CMD_DO_SET_MODE, 0, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 9,
                                    0, 0, 0, 0, 0)
         assert _ack(conn, mav.MAV_CMD_DO_SET_MODE) == mav.MAV_RESULT_ACCEPTED
-        _sim_wait(srv, lambda: veh.mode() == FlightMode.LANDED, 15.0, "landing")
+        _sim_wait(srv, lambda: veh.mode() == FlightMode.LANDED, 15.0, "landing", conn=conn)
         _recv(conn, "HEARTBEAT", cond=lambda m: not m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED and m.custom_mode == 9)
         texts = []
         while (m := conn.recv_match(type="STATUSTEXT", blocking=False)) is not None:
