@@ -346,8 +346,9 @@ class GrabberAgent(Agent):
         The ball's offset from the ring centre is taken in the world frame, from the
         end-effector camera's range-and-bearing estimate and its pose at the frame, so the
         vehicle's own pitching does not enter the error.  The command is the ball's velocity
-        (world filter) plus a correction across the basket's axis, and along it either the
-        closing speed or a P term holding the alignment range.  The heading turns the basket
+        (world filter, in the velocity loop's frame: guidance/ball_feedforward.py) plus a
+        correction across the basket's axis, and along it either the closing speed or a P term
+        holding the alignment range.  The heading turns the basket
         towards the ball (eq. 1 in bearing form).
         """
         est, obs = ee.estimate, ee.obs
