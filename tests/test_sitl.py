@@ -46,8 +46,7 @@ def _sim_wait(srv, pred, sim_s, what="", conn=None):
         if pred():
             return True
         if conn is not None:
-            while conn.recv_match(blocking=False) is not None:
-                pass
+            _drain(conn)
         time.sleep(0.02)
     ok = pred()
     assert ok or not what, f"timed out waiting for {what} (simulation at {srv.sim.t:.1f} s)"
@@ -65,9 +64,14 @@ def _recv(conn, typ, timeout=6.0, cond=lambda m: True):
 
 def _latest(conn, typ, timeout=3.0):
     """The newest message of a type: drain what is queued, then wait for a fresh one."""
+    _drain(conn)
+    return _recv(conn, typ, timeout)
+
+
+def _drain(conn):
+    """Read and drop whatever the connection has queued."""
     while conn.recv_match(blocking=False) is not None:
         pass
-    return _recv(conn, typ, timeout)
 
 
 def _ack(conn, command):

@@ -102,8 +102,7 @@ class GrabberAgent(Agent):
         # While its own cameras see the ball, the grabber flies on them alone: the tracker's
         # report comes from 8 m away and through the tracker's own position error (decimetres
         # with GNSS), and fused in, it drags the estimate the terminal phase feeds forward.
-        own_view = t - max(self._seen_body_t, self._seen_ee_t) < self.mc.lost_timeout_s
-        if isinstance(msg, BallReport) and not own_view:
+        if isinstance(msg, BallReport) and not self._own_view(t):
             self.perception.ingest_report(msg, t, self.mc.stale_report_s)
 
     @property
@@ -463,9 +462,12 @@ class GrabberAgent(Agent):
         ``tau_s`` (default the tracking filter's)."""
         fresh = self._fresh_estimate(t)
         v = fresh[1] if fresh is not None else np.zeros(3)
-        own_view = t - max(self._seen_body_t, self._seen_ee_t) < self.mc.lost_timeout_s
         return self.low_passed_ball_velocity(v, self.mc.ball_velocity_filter_s if tau_s is None else tau_s,
-                                             own_view)
+                                             self._own_view(t))
+
+    def _own_view(self, t) -> bool:
+        """One of our own cameras has seen the ball within the lost time-out."""
+        return t - max(self._seen_body_t, self._seen_ee_t) < self.mc.lost_timeout_s
 
     @staticmethod
     def _heading_speed(st, v_W: np.ndarray) -> float:
