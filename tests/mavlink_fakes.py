@@ -14,7 +14,7 @@ mav = mm.mav
 
 class FakeAutopilot:
     def __init__(self, sysid: int = 1, results: dict[int, int] | None = None, hb_hz: float = 10.0,
-                 ack: bool = True) -> None:
+                 ack: bool = True, texts_after_ack: dict[int, bytes] | None = None) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.01)
@@ -22,6 +22,11 @@ class FakeAutopilot:
         self.mav = mm.parser(sysid, 1)
         self.rx = mm.parser(255, 0)
         self.results = results or {}
+        # A STATUSTEXT sent just after the COMMAND_ACK of these commands, as ArduPilot explains a refusal.
+        self.texts_after_ack = texts_after_ack or {}
+        # Parameters, answered with PARAM_VALUE; a name in ``params_fixed`` keeps its value when set.
+        self.params: dict[str, float] = {"GUID_TIMEOUT": 3.0}
+        self.params_fixed: set[str] = set()
         self.ack = ack
         self.hb_hz = hb_hz
         self.custom_mode = 0
@@ -66,8 +71,21 @@ class FakeAutopilot:
                 for f in self.stream:
                     self.send(f())
 
+    def _param_value(self, name: str) -> None:
+        keys = sorted(self.params)
+        self.send(mav.MAVLink_param_value_message(name.encode(), self.params[name], mav.MAV_PARAM_TYPE_REAL32,
+                                                  len(keys), keys.index(name)))
+
     def _handle(self, m) -> None:
-        if m.get_type() != "COMMAND_LONG" or not self.ack:
+        typ = m.get_type()
+        if typ in ("PARAM_REQUEST_READ", "PARAM_SET"):
+            name = m.param_id.rstrip("\x00") if isinstance(m.param_id, str) else m.param_id.decode().rstrip("\x00")
+            if name in self.params:
+                if typ == "PARAM_SET" and name not in self.params_fixed:
+                    self.params[name] = float(m.param_value)
+                self._param_value(name)
+            return
+        if typ != "COMMAND_LONG" or not self.ack:
             return
         res = self.results.get(m.command, mav.MAV_RESULT_ACCEPTED)
         if res == mav.MAV_RESULT_ACCEPTED:
@@ -76,6 +94,8 @@ class FakeAutopilot:
             elif m.command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
                 self.armed = m.param1 > 0.5
         self.send(mav.MAVLink_command_ack_message(m.command, res, 0, 0, m.get_srcSystem(), m.get_srcComponent()))
+        if m.command in self.texts_after_ack:
+            self.send(mav.MAVLink_statustext_message(mav.MAV_SEVERITY_WARNING, self.texts_after_ack[m.command]))
 
     def messages(self, typ: str) -> list:
         with self._lock:

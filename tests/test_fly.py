@@ -98,3 +98,23 @@ def test_fly_config_errors_name_the_field(tmp_path):
     p.write_text("comms: {key: short}\n")
     with pytest.raises(ScenarioError, match="comms"):
         load_fly_config(p)
+
+
+def test_the_runner_flies_the_scenarios_prior_as_the_simulation_does(make_scenario, tmp_path):
+    from aircatch.mission.comms import MessageBus
+    from aircatch.onboard.runner import OnboardRunner
+
+    sc = make_scenario(uavs=[{"name": "grabber", "role": "grabber", "manipulator": {},
+                              "grabber": {"initial_guess_m": [5.0, -2.0, 6.5]},
+                              "cameras": [{"name": "grabber_body", "position_m": [0.1, 0.0, 0.2]},
+                                          {"name": "grabber_ee", "mount": "end_effector"}]}])
+    (tmp_path / "scenario.yaml").write_text(yaml.safe_dump(sc.model_dump(mode="json")))
+    runner = OnboardRunner(FlyConfig(scenario=str(tmp_path / "scenario.yaml")), Role.GRABBER,
+                           cameras=["sitl:127.0.0.1:1"], dry_run=True)
+    bus = runner._bus()
+    assert isinstance(bus, MessageBus)
+    agent = runner._agent(None, {}, bus)
+    assert agent.initial_guess.tolist() == [5.0, -2.0, 6.5]
+    # The fly config's own prior wins over the scenario's.
+    runner.cfg = FlyConfig(scenario=str(tmp_path / "scenario.yaml"), initial_guess_m=(1.0, 2.0, 3.0))
+    assert runner._agent(None, {}, MessageBus(sc.comms, np.random.default_rng(0))).initial_guess.tolist() == [1.0, 2.0, 3.0]

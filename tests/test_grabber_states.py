@@ -229,3 +229,14 @@ def test_a_ball_not_in_the_basket_when_due_is_a_miss_at_once_and_the_grabber_bac
     # Backing off goes back and down, under where the freed rod swings.
     first = [c for c in veh.commands if backoff_t <= c.t < backoff_t + 0.5]
     assert first and all(c.v_B[0] < 0 and c.v_B[2] < 0 for c in first)
+
+
+def test_guidance_keeps_its_rate_on_a_clock_that_starts_late(make_scenario):
+    # An onboard clock starts at the computer's time, not at 0: the agent runs one guidance step
+    # at 20 Hz from there, not the thousands it "missed" back to back.
+    agent, veh, _ = _grabber(make_scenario, lambda t: False, lambda t: False, wait=False)
+    steps = []
+    agent.step = lambda t: steps.append(t)
+    _run(agent, veh, 5000.0, 5001.0)
+    assert 19 <= len(steps) <= 21
+    assert min(np.diff(steps)) > 0.04

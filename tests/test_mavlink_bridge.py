@@ -125,6 +125,24 @@ def test_connect_requests_streams_and_sends_heartbeats(fake):
         assert fake.messages("HEARTBEAT")[0].get_srcComponent() == 191
 
 
+def test_guided_timeout_is_set_in_the_autopilot_checked_and_restored(fake):
+    # A stalled companion cannot stop the vehicle from a thread of its own process: ArduPilot's
+    # GUIDED time-out must.  Set at connect, read back, put back on close.
+    with _vehicle(fake) as v:
+        v.connect()
+        assert fake.params["GUID_TIMEOUT"] == pytest.approx(1.0)
+        assert v.param("GUID_TIMEOUT") == pytest.approx(1.0)
+    assert fake.params["GUID_TIMEOUT"] == pytest.approx(3.0)
+    # A value the autopilot will not take stops the connection with the parameter named.
+    fake.params_fixed.add("GUID_TIMEOUT")
+    with _vehicle(fake) as v, pytest.raises(VehicleCommandError, match="GUID_TIMEOUT set to 1 did not take.*3"):
+        v.connect()
+    # So does a parameter this autopilot does not have.
+    with _vehicle(fake, cfg={"autopilot_params": {"NO_SUCH_PARAM": 1.0}}) as v, \
+            pytest.raises(VehicleCommandError, match="NO_SUCH_PARAM.*no PARAM_VALUE"):
+        v.connect()
+
+
 def test_no_autopilot_is_a_link_error():
     silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     silent.bind(("127.0.0.1", 0))
@@ -165,6 +183,16 @@ def test_lidar_out_of_range_and_sideways_sensors(fake):
         assert v.lidar_altitude() == math.inf
 
 
+def test_without_a_rangefinder_the_ekf_height_stands_in(fake):
+    # A vehicle with no downward rangefinder: a floor that read inf would never apply.
+    fake.stream = [lambda: mav.MAVLink_local_position_ned_message(0, 1.0, 2.0, -4.0, 0, 0, 0),
+                   lambda: mav.MAVLink_attitude_message(0, 0, 0, 0, 0, 0, 0)]
+    with _vehicle(fake, origin=(0.0, 0.0, 0.5)) as v:
+        v.connect()
+        assert _wait(v.has_state)
+        assert v.lidar_altitude() == pytest.approx(4.5)
+
+
 def test_takeoff_sequence_guided_arm_takeoff_then_hold(fake):
     z = {"up": 0.0}
     fake.stream = [lambda: mav.MAVLink_local_position_ned_message(0, 0.0, 0.0, -z["up"], 0, 0, 0),
@@ -198,6 +226,38 @@ def test_refused_arming_is_an_error_with_the_autopilots_reason(fake):
         with pytest.raises(VehicleCommandError, match="arming refused.*DENIED.*PreArm"):
             v.arm_and_takeoff(5.0, wait=True)
         assert v.mode() == FlightMode.DISARMED and v.error is not None
+
+
+def test_a_refusal_quotes_the_text_that_follows_its_ack_not_an_older_one():
+    # ArduPilot acknowledges first and explains just after; an older text is about something else.
+    ap = FakeAutopilot(results={mav.MAV_CMD_DO_SET_MODE: mav.MAV_RESULT_FAILED},
+                       texts_after_ack={mav.MAV_CMD_DO_SET_MODE: b"Mode change to LAND failed: init failed"})
+    ap.stream = [lambda: mav.MAVLink_statustext_message(mav.MAV_SEVERITY_INFO, b"EKF3 IMU0 is using GPS")]
+    try:
+        with _vehicle(ap) as v:
+            v.connect()
+            assert _wait(lambda: any("using GPS" in x[2] for x in v.status_texts))
+            with pytest.raises(VehicleCommandError) as e:
+                v.land(wait=True)
+            assert "LAND failed: init failed" in str(e.value) and "using GPS" not in str(e.value)
+    finally:
+        ap.close()
+
+
+def test_a_refused_arm_servo_is_logged_and_the_vehicle_flies_on(fake):
+    # Another function owns the arm's servo output: DO_SET_SERVO is refused.  Ending the run for
+    # it would leave the vehicle in the air with nothing commanding it.
+    fake.results[mav.MAV_CMD_DO_SET_SERVO] = mav.MAV_RESULT_DENIED
+    with _vehicle(fake, arm=ArmServoConfig(channel=10, pwm_retracted=1000, pwm_extended=2000), stroke_m=0.4) as v:
+        v.connect()
+        v.set_arm_extension(0.4)
+        assert _wait(lambda: v.refusals)
+        assert "servo 10 to 2000 us refused" in v.refusals[0]
+        assert v.error is None
+        # A critical command's refusal still is the vehicle's error.
+        fake.results[mav.MAV_CMD_DO_SET_MODE] = mav.MAV_RESULT_DENIED
+        v.land()
+        assert _wait(lambda: v.error is not None)
 
 
 def test_unacknowledged_command_is_retried_then_an_error():

@@ -197,6 +197,26 @@ def test_operator_abort(action, call):
     assert s.supervise(6.0, camera_age=0.0) == SafetyState.ABORTED
 
 
+class ArmRecorder(Recorder):
+    """A grabber: its arm's commands are recorded too."""
+
+    def set_arm_extension(self, extension_m):
+        self.calls.append(("arm", extension_m))
+
+
+@pytest.mark.parametrize("how", ["abort", "failsafe"])
+def test_the_arm_is_retracted_before_landing(how):
+    # Extended, the arm reaches past the landing gear: it comes in before the descent begins.
+    s, inner = _safe(ArmRecorder())
+    s.set_arm_extension(0.45)
+    if how == "abort":
+        s.abort(1.0, "test")
+    else:
+        s.supervise(0.0, camera_age=5.0)
+        s.supervise(10.5, camera_age=99.0)
+    assert inner.calls[-2:] == [("arm", 0.0), ("land", None)]
+
+
 def test_pilot_override_stops_all_commands_without_fighting():
     s, inner = _safe()
     assert s.supervise(0.0, pilot_override=True) == SafetyState.PILOT

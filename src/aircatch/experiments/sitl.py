@@ -71,6 +71,10 @@ _DEFAULT_RATES = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "LOCAL_POSITION_NED": 4.0
 _GUIDED_LIKE = (mm.COPTER_MODE_GUIDED, mm.COPTER_MODE_RTL, mm.COPTER_MODE_LOITER, mm.COPTER_MODE_BRAKE)
 
 
+# ArduCopter's range for GUID_TIMEOUT (s), from its parameter documentation.
+_GUID_TIMEOUT_RANGE_S = (0.1, 5.0)
+
+
 class SitlError(AircatchError):
     """The simulator's endpoints could not start (a port in use, a bad option)."""
 
@@ -124,7 +128,10 @@ class CopterEndpoint:
         self._next_due: dict[int, float] = {}
         self._grab = False
         self._grab_change_t = 0.0
-        self.params = {"SYSID_THISMAV": float(sysid), "RTL_ALT": opts.rtl_alt_m * 100.0,
+        # Parameter names as on current ArduPilot (MAV_SYSID, once SYSID_THISMAV).  GUID_TIMEOUT
+        # is the simulated autopilot's set-point time-out, as ArduCopter's is.
+        self.params = {"MAV_SYSID": float(sysid), "RTL_ALT": opts.rtl_alt_m * 100.0,
+                       "GUID_TIMEOUT": vehicle.autopilot.cfg.setpoint_timeout_s,
                        "DISARM_DELAY": opts.disarm_delay_s, "WPNAV_SPEED": 1000.0, "GUID_OPTIONS": 0.0,
                        "BTN_ENABLE": 1.0, "BTN_PIN1": 50.0, "BTN_REPORT_SEND": 10.0,
                        f"SERVO{opts.arm_servo.channel}_FUNCTION": 0.0, "RNGFND1_TYPE": 8.0,
@@ -215,7 +222,14 @@ class CopterEndpoint:
         elif typ == "PARAM_SET":
             name = mm_text(m.param_id)
             if name in self.params:
-                self.params[name] = float(m.param_value)
+                value = float(m.param_value)
+                if name == "GUID_TIMEOUT":
+                    # ArduCopter's range for it: 0.1-5 s; outside, the old value stays.
+                    if not _GUID_TIMEOUT_RANGE_S[0] <= value <= _GUID_TIMEOUT_RANGE_S[1]:
+                        value = self.params[name]
+                    ap = self.veh.autopilot
+                    ap.cfg = ap.cfg.model_copy(update={"setpoint_timeout_s": value})
+                self.params[name] = value
                 self._param_value(name)
         elif typ == "MISSION_REQUEST_LIST":
             self._send(mav.MAVLink_mission_count_message(m.get_srcSystem(), m.get_srcComponent(), 0,

@@ -73,6 +73,10 @@ class Agent:
             if obs is not None:
                 self.perception.ingest(obs)
         if t + 1e-9 >= self._next_guidance:
+            if t - self._next_guidance > self.dt:
+                # Behind by more than a step (an onboard clock that starts at the computer's
+                # time, a stalled process): one step now, not the missed ones back to back.
+                self._next_guidance = t
             self._next_guidance += self.dt
             self.ball_ff.own_state(self.vehicle.state())
             for msg in self.bus.receive(t, self.name):

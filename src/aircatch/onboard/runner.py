@@ -37,6 +37,13 @@ from aircatch.vehicle.safety import SafetyState, SafeVehicle
 
 log = logging.getLogger("aircatch.fly")
 
+# A loop iteration this late (wall s) means the process was stalled, not merely busy: 25
+# iterations of the 50 Hz loop, where a frame's decoding and a guidance step take a few.
+_STALL_WALL_S = 0.5
+# After a stall, the MAVLink reader's backlog (a few seconds of 50 Hz telemetry) drains in
+# milliseconds; this much wall time covers a loaded computer.
+_STALL_SETTLE_WALL_S = 0.2
+
 
 @dataclass
 class FlyResult:
@@ -182,10 +189,13 @@ class OnboardRunner:
         return v
 
     def _bus(self):
-        if self.dry_run:
+        c = self.cfg.comms
+        if self.dry_run or (not c.peers and c.key is None and c.key_file is None):
+            if not self.dry_run:
+                log.warning("%s: no peers and no comms key: flying alone; `aircatch abort` cannot "
+                            "reach this UAV (SIGINT or the pilot's mode switch can)", self.uav.name)
             return MessageBus(CommsConfig(latency_s=0.0, latency_jitter_s=0.0, drop_rate=0.0),
                               np.random.default_rng(0))
-        c = self.cfg.comms
         bus = UdpBus(parse_address(c.bind), [parse_address(p) for p in c.peers], c.secret(),
                      max_age_s=c.max_age_s, max_rate_hz=c.max_rate_hz)
         self._closers.append(bus.close)
@@ -254,8 +264,9 @@ class OnboardRunner:
                 old[sig] = signal.signal(sig, lambda s, f: self.request_abort(signal.Signals(s).name))
         error = None
         try:
-            vehicle = self._vehicle(clock)
+            # The comms first: a missing key must stop the run before the autopilot link opens.
             bus = self._bus()
+            vehicle = self._vehicle(clock)
             cams = self._cameras(clock, vehicle)
             fence = (np.array(self.cfg.safety.fence_min_m), np.array(self.cfg.safety.fence_max_m)) \
                 if self.cfg.safety.fence_min_m is not None else arena_fence(self.sc, self.cfg.safety.fence_margin_m)
@@ -270,6 +281,7 @@ class OnboardRunner:
             error = str(e)
             log.error("%s", e)
         finally:
+            self._hand_over()
             for sig, h in old.items():
                 signal.signal(sig, h)
             for c in reversed(self._closers):
@@ -279,12 +291,33 @@ class OnboardRunner:
                     log.debug("close failed: %s", e)
         return self._result(clock, time.monotonic() - wall0, error)
 
+    def _hand_over(self) -> None:
+        """Whatever ends the run (the mission, an error, a time-out, a lost link), a vehicle still
+        armed in the air is not left in GUIDED with nothing commanding it: it goes to the
+        autopilot's LAND (or RTL), confirmed by its heartbeat.  Not after a pilot took over."""
+        v, safe = getattr(self, "vehicle", None), getattr(self, "safe", None)
+        if self.dry_run or v is None or not hasattr(v, "hand_over"):
+            return
+        if safe is not None and safe.safety_state == SafetyState.PILOT:
+            return
+        if v.mode() in (FlightMode.LANDED, FlightMode.DISARMED):
+            return
+        if safe is not None:
+            safe.retract_arm()
+        log.warning("%s: the run ends with the vehicle in the air: handing it to %s", self.uav.name,
+                    self.cfg.abort_action.upper())
+        v.hand_over(self.cfg.abort_action)
+
     def _agent(self, vehicle, cams, bus) -> Agent:
         sc, u = self.sc, self.uav
         know = TargetKnowledge(sc.target.rod.ball_diameter_m, sc.target.rod.rod_length_m)
         common = (u, vehicle, cams, bus, know, sc.sim.guidance_rate_hz)
         if self.role == Role.GRABBER:
+            # The fly config's prior, else the scenario's (as the simulation flies it), else the
+            # centre of the target's pattern at the ball's height.
             guess = self.cfg.initial_guess_m
+            if guess is None:
+                guess = u.grabber.initial_guess_m
             if guess is None:
                 guess = np.array(sc.target.pattern.center_m) - np.array([0.0, 0.0, know.rod_length_m])
             has_tracker = any(x.role == Role.TRACKER for x in sc.uavs)
@@ -319,10 +352,23 @@ class OnboardRunner:
         t_start = clock()
         ended_at = None
         aborted_at = None
+        cams_ended = False
         n_log = 0
         next_t = t_start
+        wall_prev = None
         while True:
             t = clock()
+            wall = time.monotonic()
+            if not self.dry_run and wall_prev is not None and wall - wall_prev > _STALL_WALL_S:
+                # The process was stopped (a debugger, an overloaded computer, kill -STOP): the
+                # telemetry queued meanwhile describes the past, and commanding from it jolts the
+                # vehicle and reads as a lost link.  Let the reader catch up, then look again.
+                log.warning("%s: the runner stalled for %.1f s: re-reading the vehicle's state before "
+                            "commanding", self.uav.name, wall - wall_prev)
+                time.sleep(_STALL_SETTLE_WALL_S)
+                wall_prev, next_t = time.monotonic(), clock()
+                continue
+            wall_prev = wall
             self._now = t
             if self._abort.is_set() and safe.safety_state != SafetyState.ABORTED:
                 safe.abort(t, self._abort_reason or "abort")
@@ -371,8 +417,13 @@ class OnboardRunner:
                               " and the autopilot link is lost" if link_lost else "")
                     break
             if self.cams and all(c.ended for c in self.cams.values()):
-                log.info("%s: camera sources ended", self.uav.name)
-                break
+                if self.dry_run:
+                    log.info("%s: camera sources ended", self.uav.name)
+                    break
+                if not cams_ended:
+                    cams_ended = True
+                    # In the air, a feed that ends is a lost camera: the failsafe holds, then lands.
+                    log.warning("%s: camera sources ended: a lost camera to the failsafe", self.uav.name)
             if t - t_start > limit:
                 if ended_at is None:
                     ended_at = t

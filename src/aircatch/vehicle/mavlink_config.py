@@ -35,7 +35,7 @@ class MavlinkConfig(StrictModel):
     url: str = "udpout:127.0.0.1:14550"
     baud: Annotated[int, Field(gt=0)] = 921600
     # Our own ids on the link: a companion computer (MAV_COMP_ID_ONBOARD_COMPUTER = 191).  The
-    # system id must differ from the autopilot's; set the autopilot's SYSID_MYGCS to it if its
+    # system id must differ from the autopilot's; set the autopilot's MAV_GCS_SYSID to it if its
     # GCS failsafe should watch this computer's heartbeat.
     source_system: Annotated[int, Field(ge=1, le=255)] = 245
     source_component: Annotated[int, Field(ge=0, le=255)] = 191
@@ -57,6 +57,14 @@ class MavlinkConfig(StrictModel):
     # No new velocity command from the onboard stack for this long: send a zero-velocity stop
     # (ArduPilot itself only stops after 3 s, its GUIDED set-point time-out).
     watchdog_timeout_s: Pos = 0.5
+    # Autopilot parameters set at connect, read back to check that they took, and put back to
+    # their old values on close.  The protection against a stalled or dead companion computer
+    # must live in the autopilot, not in a thread of the process that stalls: GUID_TIMEOUT (s) is
+    # how long ArduCopter's GUIDED keeps the last velocity set-point with none arriving (3 s by
+    # default, some 4 m at 1.3 m/s); at 1 s the vehicle stops within 1.5 s of the last command,
+    # and twenty commands at the 20 Hz guidance rate may be lost first.  Add e.g. FS_GCS_ENABLE
+    # here for the GCS failsafe on the companion's heartbeat (docs/flying.md).
+    autopilot_params: dict[str, float] = Field(default_factory=lambda: {"GUID_TIMEOUT": 1.0})
     # The take-off is over when the altitude is within this of the target (m).
     takeoff_tolerance_m: Pos = 0.2
     # Telemetry older than this counts as lost (lidar, position) (s).

@@ -60,6 +60,13 @@ class VehicleCommandError(AircatchError):
     """The autopilot refused a command, or never acknowledged it."""
 
 
+# How long a refusal waits for the STATUSTEXT that explains it (s, mission time): ArduPilot sends
+# it within milliseconds of the COMMAND_ACK; this covers a telemetry radio's latency and jitter.
+_REFUSAL_TEXT_WAIT_S = 0.3
+# A text this shortly before the ack (s) may still be the explanation (a pre-arm check's report).
+_REFUSAL_TEXT_BEFORE_S = 1.0
+
+
 class _Phase(enum.Enum):
     IDLE = "idle"
     STARTING = "starting"     # GUIDED, arm and take-off commands in flight
@@ -196,6 +203,7 @@ class MavlinkVehicle(Vehicle):
         self._offsets: deque = deque(maxlen=64)     # (t_local, t_boot - t_local)
         self._lidar_m = math.inf
         self._lidar_t = -math.inf
+        self._warned_no_lidar = False
         self._grab = False
         self._grab_t = -math.inf
         self.battery_remaining_pct: int | None = None
@@ -213,6 +221,11 @@ class MavlinkVehicle(Vehicle):
         self._servo_t = -math.inf
         self._last_hb_sent = -math.inf
         self.error: AircatchError | None = None
+        # Refusals of non-critical commands (the arm's servo), flown on.
+        self.refusals: list[str] = []
+        # PARAM_VALUEs as they come (guarded by _lock), and the old values of what we set.
+        self._param_values: dict[str, float] = {}
+        self._params_to_restore: dict[str, float] = {}
         self.watchdog_trips = 0
         self.sent: dict[str, int] = {}
         self.intervals_ok: dict[str, bool] = {}
@@ -249,10 +262,12 @@ class MavlinkVehicle(Vehicle):
             th.start()
             self._threads.append(th)
         self._request_streams()
+        self._set_autopilot_params()
         log.info("%s: connected to system %d on %s", self.name, self.target_system, self.cfg.url)
         return self
 
     def close(self) -> None:
+        self._restore_autopilot_params()
         self._stop.set()
         for th in self._threads:
             th.join(timeout=2.0)
@@ -316,10 +331,62 @@ class MavlinkVehicle(Vehicle):
                     continue
                 if result not in accept:
                     raise VehicleCommandError(
-                        f"{self.name}: {what} refused ({_result_name(result)}){self._last_text_hint()}")
+                        f"{self.name}: {what} refused ({_result_name(result)}){self._refusal_hint(ack[1])}")
                 return result
         raise VehicleCommandError(f"{self.name}: no COMMAND_ACK for {what} ({_command_name(command)}) "
                                   f"after {tries} tries")
+
+    # ============================================================================ parameters
+    def param(self, name: str) -> float:
+        """Read one autopilot parameter (PARAM_REQUEST_READ, answered by PARAM_VALUE)."""
+        return self._param_exchange(name, lambda: mav.MAVLink_param_request_read_message(
+            self.target_system, self.target_component, name.encode(), -1), "read")
+
+    def set_param(self, name: str, value: float) -> float:
+        """Set one autopilot parameter and return the value the autopilot reports back; raise
+        :class:`VehicleCommandError` unless it took (an unknown name, a value out of range)."""
+        got = self._param_exchange(name, lambda: mav.MAVLink_param_set_message(
+            self.target_system, self.target_component, name.encode(), float(value), mav.MAV_PARAM_TYPE_REAL32),
+            f"set to {value:g}")
+        if abs(got - value) > 1e-4 * max(1.0, abs(value)):
+            raise VehicleCommandError(f"{self.name}: parameter {name} set to {value:g} did not take: the autopilot "
+                                      f"reports {got:g}")
+        return got
+
+    def _param_exchange(self, name: str, message, what: str) -> float:
+        """Send ``message()`` until a PARAM_VALUE of ``name`` arrives after it (retried as a
+        command is)."""
+        for _ in range(self.cfg.command_retries + 1):
+            with self._lock:
+                self._param_values.pop(name, None)
+            self._send(message())
+            deadline = time.monotonic() + self._wall(self.cfg.command_timeout_s)
+            with self._ack_cv:
+                while name not in self._param_values and time.monotonic() < deadline and not self._stop.is_set():
+                    self._ack_cv.wait(timeout=0.05)
+                got = self._param_values.get(name)
+            if got is not None:
+                return got
+        raise VehicleCommandError(f"{self.name}: parameter {name} ({what}): no PARAM_VALUE after "
+                                  f"{self.cfg.command_retries + 1} tries; does this autopilot have it?")
+
+    def _set_autopilot_params(self) -> None:
+        for name, value in self.cfg.autopilot_params.items():
+            old = self.param(name)
+            self.set_param(name, value)
+            self._params_to_restore[name] = old
+            log.info("%s: autopilot %s %g -> %g (restored on close)", self.name, name, old, value)
+
+    def _restore_autopilot_params(self) -> None:
+        """Best effort on the way out: a link already lost cannot be helped."""
+        if self._stop.is_set():
+            return
+        for name, old in list(self._params_to_restore.items()):
+            try:
+                self.set_param(name, old)
+                del self._params_to_restore[name]
+            except AircatchError as e:
+                log.error("%s: could not restore %s to %g: %s", self.name, name, old, e)
 
     def _wall(self, dt: float) -> float:
         return dt / self._scale
@@ -329,6 +396,22 @@ class MavlinkVehicle(Vehicle):
             if self.status_texts:
                 return f"; autopilot says: {self.status_texts[-1][2]!r}"
         return ""
+
+    def _refusal_hint(self, ack_t: float) -> str:
+        """The autopilot's words on a refusal acknowledged at ``ack_t`` (mission time): ArduPilot
+        sends the STATUSTEXT that explains it just after the COMMAND_ACK (a pre-arm failure, a
+        mode it will not enter), so the first text at or after the ack, waited for a moment;
+        failing that, one from just before it.  An older text explains some other event."""
+        deadline = time.monotonic() + self._wall(_REFUSAL_TEXT_WAIT_S)
+        while True:
+            with self._lock:
+                after = [x for x in self.status_texts if x[0] >= ack_t]
+                before = [x for x in self.status_texts if ack_t - _REFUSAL_TEXT_BEFORE_S <= x[0] < ack_t]
+            if after:
+                return f"; autopilot says: {after[0][2]!r}"
+            if time.monotonic() >= deadline or self._stop.is_set():
+                return f"; autopilot says: {before[-1][2]!r}" if before else ""
+            time.sleep(0.01)
 
     def _request_streams(self) -> None:
         ts, tc = self.target_system, self.target_component
@@ -381,22 +464,32 @@ class MavlinkVehicle(Vehicle):
     def _worker(self) -> None:
         while not self._stop.is_set():
             try:
-                job, done = self._jobs.get(timeout=0.1)
+                job, done, critical = self._jobs.get(timeout=0.1)
             except queue.Empty:
                 continue
             try:
                 job()
             except AircatchError as e:
-                log.error("%s", e)
-                with self._lock:
-                    self.error = e
+                if critical:
+                    log.error("%s", e)
+                    with self._lock:
+                        self.error = e
+                else:
+                    # The flight goes on without it: a refused arm servo leaves the arm where
+                    # it was and costs a capture attempt, where ending the run would leave the
+                    # vehicle in the air with nothing commanding it.
+                    log.warning("%s (not critical: flying on)", e)
+                    with self._lock:
+                        self.refusals.append(str(e))
                 done.append(e)
             else:
                 done.append(None)
 
-    def _enqueue(self, job: Callable[[], None], wait: bool) -> None:
+    def _enqueue(self, job: Callable[[], None], wait: bool, critical: bool = True) -> None:
+        """Run ``job`` on the command worker.  A ``critical`` job's failure is the vehicle's
+        :attr:`error` (the runner lands); another's is logged in :attr:`refusals`."""
         done: list = []
-        self._jobs.put((job, done))
+        self._jobs.put((job, done, critical))
         if wait:
             deadline = time.monotonic() + self._wall(self.cfg.command_timeout_s) * (self.cfg.command_retries + 1) * 4 + 5
             while not done and time.monotonic() < deadline:
@@ -485,6 +578,9 @@ class MavlinkVehicle(Vehicle):
                     self._lidar_t = now
             elif typ == "COMMAND_ACK":
                 self._acks[int(m.command)] = (int(m.result), now)
+                self._ack_cv.notify_all()
+            elif typ == "PARAM_VALUE":
+                self._param_values[_text(m.param_id)] = float(m.param_value)
                 self._ack_cv.notify_all()
             elif typ == "STATUSTEXT":
                 text = _text(m.text)
@@ -722,16 +818,47 @@ class MavlinkVehicle(Vehicle):
             self._kind = _Kind.HOLD
         self._enqueue(lambda: self._set_mode(mm.COPTER_MODE_RTL), wait)
 
+    def hand_over(self, action: str = "land") -> bool:
+        """Give the vehicle to the autopilot's own LAND (or RTL) before the companion stops
+        commanding it, and confirm it: True once a heartbeat sent after the mode change shows the
+        new mode.  Never raises: it runs on the way out, whatever ended the run."""
+        mode = mm.COPTER_MODE_RTL if action == "rtl" else mm.COPTER_MODE_LAND
+        name = mm.COPTER_MODE_NAMES[mode]
+        try:
+            (self.rtl if action == "rtl" else self.land)(wait=True)
+        except AircatchError as e:
+            log.error("%s: handing over to %s failed: %s", self.name, name, e)
+            return False
+        since = self.clock()
+        deadline = time.monotonic() + self._wall(self.cfg.heartbeat_timeout_s)
+        while time.monotonic() < deadline:
+            with self._lock:
+                if self._hb_t > since and self._custom_mode == mode:
+                    log.info("%s: handed over to the autopilot's %s", self.name, name)
+                    return True
+            time.sleep(0.02)
+        log.error("%s: %s accepted but no heartbeat has shown it within %.0f s", self.name, name,
+                  self.cfg.heartbeat_timeout_s)
+        return False
+
     def disarm(self, force: bool = False, wait: bool = True) -> None:
         ts, tc = self.target_system, self.target_component
         self._enqueue(lambda: self._command(lambda c: mm.arm_command(False, ts, tc, force, c),
                                             mav.MAV_CMD_COMPONENT_ARM_DISARM, "disarming"), wait)
 
     def lidar_altitude(self) -> float:
+        """The downward rangefinder's range (m; inf beyond its reach).  Without one (or with its
+        stream stale) the EKF's height above the origin stands in, with a warning once: a
+        guidance floor that read inf would never apply."""
         with self._lock:
-            if self.clock() - self._lidar_t > self.cfg.telemetry_timeout_s:
-                return math.inf
-            return self._lidar_m
+            if self.clock() - self._lidar_t <= self.cfg.telemetry_timeout_s:
+                return self._lidar_m
+            p = self._p_ned
+        if not self._warned_no_lidar:
+            self._warned_no_lidar = True
+            log.warning("%s: no DISTANCE_SENSOR (downward) from the autopilot: the guidance floor "
+                        "uses the EKF's height above the origin", self.name)
+        return math.inf if p is None else float(-p[2] + self.origin_W[2])
 
     def arm_pwm(self, extension_m: float) -> int:
         """PWM (us) of an arm extension (m), linear between the retracted and extended PWMs."""
@@ -752,7 +879,8 @@ class MavlinkVehicle(Vehicle):
             self._servo_t = self.clock()
         ts, tc, ch = self.target_system, self.target_component, self.arm_cfg.channel
         self._enqueue(lambda: self._command(lambda c: mm.set_servo_command(ch, pwm, ts, tc, c),
-                                            mav.MAV_CMD_DO_SET_SERVO, f"servo {ch} to {pwm} us"), False)
+                                            mav.MAV_CMD_DO_SET_SERVO, f"servo {ch} to {pwm} us"), False,
+                      critical=False)
 
     @property
     def arm_extension_commanded(self) -> float:

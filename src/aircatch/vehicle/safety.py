@@ -146,6 +146,7 @@ class SafeVehicle(Vehicle):
             elif t - self._hold_since >= c.land_after_s:
                 self.safety_state = SafetyState.LANDING
                 self._event(t, f"failsafe: still lost after {c.land_after_s:g} s, landing")
+                self.retract_arm()
                 self._safe_call(self.inner.land)
         elif self.safety_state == SafetyState.HOLD and not lost:
             self.safety_state = SafetyState.NORMAL
@@ -164,10 +165,20 @@ class SafeVehicle(Vehicle):
         self.safety_state = SafetyState.ABORTED
         self._event(t, f"abort ({reason}): {self.abort_action}")
         if self._flying():
+            self.retract_arm()
             if self.abort_action == "rtl" and hasattr(self.inner, "rtl"):
                 self._safe_call(self.inner.rtl)
             else:
                 self._safe_call(self.inner.land)
+
+    def retract_arm(self) -> None:
+        """Pull the arm in before touching down: extended, it reaches past the landing gear."""
+        try:
+            self.inner.set_arm_extension(0.0)
+        except NotImplementedError:
+            pass  # a UAV without an arm
+        except Exception as e:  # noqa: BLE001 - landing matters more than the arm
+            log.error("%s: retracting the arm before landing failed: %s", self.name, e)
 
     def _safe_call(self, fn) -> None:
         try:
