@@ -1,0 +1,177 @@
+"""The MAVLink bridge against ArduPilot's own ArduCopter (SITL, its built-in physics): the real
+EKF, GUIDED and its set-point time-out.  The bridge's parameters take and are put back, a take-off
+reaches its altitude, a body-velocity command is flown at its sign and size, and a companion that
+stops dead (its threads gone, as a stalled or crashed process) is stopped by the autopilot
+within 1.5 s of its last command.  Skipped where the SITL build is not present."""
+
+import math
+import os
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from aircatch.messages import BodyVelocityCommand
+from aircatch.vehicle.clock import ScaledClock
+from aircatch.vehicle.interface import FlightMode
+from aircatch.vehicle.mavlink_config import MavlinkConfig
+from aircatch.vehicle.mavlink_vehicle import MavlinkVehicle, VehicleLinkError
+
+SITL = Path(os.environ.get("AIRCATCH_ARDUPILOT_SITL",
+                           Path(__file__).resolve().parents[2] / "shared" / "ardupilot-sitl"))
+SPEEDUP = 5.0
+pytestmark = [pytest.mark.slow,
+              pytest.mark.skipif(not (SITL / "arducopter").is_file(), reason=f"no ArduCopter SITL at {SITL}")]
+
+
+def _free_instance() -> int:
+    """An instance number N whose TCP ports (SERIAL0-2 at 5760 + 10 N + 0, 2, 3) are free."""
+    import random
+    import socket
+
+    # SITL keeps the instance in a byte: -I 277 listens where -I 21 does.
+    for inst in random.Random().sample(range(1, 250), 249):
+        socks = []
+        try:
+            for off in (0, 2, 3):
+                s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", 5760 + 10 * inst + off))
+            return inst
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free SITL instance ports")
+
+
+@pytest.fixture(scope="module")
+def arducopter(tmp_path_factory):
+    """One ArduCopter SITL on free ports (SERIAL0 for the bridge, SERIAL1 for the test's own eyes)."""
+    inst = _free_instance()
+    work = tmp_path_factory.mktemp("arducopter")
+    log = open(work / "sitl.log", "w")
+    proc = subprocess.Popen([str(SITL / "arducopter"), "--model", "quad", "--defaults", str(SITL / "copter.parm"),
+                             f"-I{inst}", "--speedup", str(SPEEDUP), "--wipe"], cwd=work, stdout=log,
+                            stderr=subprocess.STDOUT)
+    yield 5760 + 10 * inst
+    proc.terminate()
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+    log.close()
+
+
+def _connect(cfg, clock):
+    """The bridge on SERIAL0, which SITL opens a moment after it starts (and only SERIAL0 until
+    a client has come)."""
+    end = time.monotonic() + 30
+    while True:
+        try:
+            return MavlinkVehicle("uav", cfg, clock=clock).connect()
+        except VehicleLinkError:
+            if time.monotonic() > end:
+                raise
+            time.sleep(0.5)
+
+
+def _monitor(port):
+    """A second, independent link (SERIAL1) streaming the local position: the test's own eyes."""
+    end = time.monotonic() + 30
+    while True:
+        try:
+            c = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=250, autoreconnect=False)
+            break
+        except OSError:
+            if time.monotonic() > end:
+                raise
+            time.sleep(0.5)
+    c.wait_heartbeat(timeout=30)
+    c.mav.command_long_send(c.target_system, c.target_component, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                            mavutil.mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20000, 0, 0, 0, 0, 0)
+    return c
+
+
+class _SpeedLog:
+    """(wall time, autopilot time, horizontal speed) of every LOCAL_POSITION_NED, read on a thread."""
+
+    def __init__(self, mon):
+        import threading
+
+        self.mon, self.samples, self._stop = mon, [], threading.Event()
+        self._th = threading.Thread(target=self._run, daemon=True)
+        self._th.start()
+
+    def _run(self):
+        while not self._stop.is_set():
+            m = self.mon.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.2)
+            if m is not None:
+                self.samples.append((time.monotonic(), m.time_boot_ms / 1000.0, math.hypot(m.vx, m.vy)))
+
+    def boot_time_at(self, wall):
+        return max(tb for w, tb, _ in self.samples if w <= wall)
+
+    def close(self):
+        self._stop.set()
+        self._th.join(timeout=2)
+        self.mon.close()
+
+
+def test_the_bridge_flies_arducopter_and_its_guided_timeout_stops_a_dead_companion(arducopter):
+    clock = ScaledClock(SPEEDUP)
+    cfg = MavlinkConfig(url=f"tcp:127.0.0.1:{arducopter}", heartbeat_timeout_s=30.0)
+    untouched = cfg.model_copy(update={"autopilot_params": {}})
+    # Set at connect and put back at close, for the next user of this autopilot.
+    v = _connect(cfg, clock)
+    assert v.param("GUID_TIMEOUT") == pytest.approx(1.0)
+    v.close()
+    v = _connect(untouched, clock)
+    assert v.param("GUID_TIMEOUT") == pytest.approx(3.0)
+    v.close()
+    v = _connect(cfg, clock)
+    try:
+        end = time.monotonic() + 120
+        while not any("is using GPS" in x[2] for x in v.status_texts):
+            assert time.monotonic() < end, "the EKF never started using GPS"
+            time.sleep(0.2)
+        time.sleep(2.0)
+        v.arm_and_takeoff(5.0, wait=True)
+        end = time.monotonic() + 60
+        while v.mode() != FlightMode.HOLD:
+            assert time.monotonic() < end and v.error is None, (v.mode(), v.error)
+            time.sleep(0.1)
+        assert v.state().p_W[2] == pytest.approx(5.0, abs=0.3)
+        speeds = _SpeedLog(_monitor(arducopter + 2))
+        # Forward at 1.3 m/s on the current heading: flown at that speed and sign.
+        st = v.state()
+        t_end = clock() + 6.0
+        while clock() < t_end:
+            v.send_body_velocity(BodyVelocityCommand(clock(), np.array([1.3, 0.0, 0.0]), 0.0))
+            clock.sleep(0.05)
+        st2 = v.state()
+        fwd = np.array([math.cos(st.yaw), math.sin(st.yaw), 0.0])
+        assert float(st2.v_W @ fwd) == pytest.approx(1.3, abs=0.1)
+        assert abs(float(st2.v_W[2])) < 0.1
+        # The companion dies mid-stream: nothing more is sent, not even its own watchdog's stop.
+        v._stop.set()
+        t_last = speeds.boot_time_at(time.monotonic())
+        time.sleep(3.0 / SPEEDUP + 1.0)
+        speeds.close()
+        still = [sp for _, t, sp in speeds.samples if t_last + 0.2 < t < t_last + 0.6]
+        stopped = [sp for _, t, sp in speeds.samples if t > t_last + 1.5 + 0.8]
+        assert still and min(still) > 1.0  # nothing stops it before the time-out
+        assert stopped and max(stopped) < 0.3  # GUID_TIMEOUT (1 s), then braking
+    finally:
+        v.close()
+    # A companion that died could not put the parameter back: the autopilot keeps the safe value.
+    v2 = _connect(untouched, clock)
+    try:
+        assert v2.param("GUID_TIMEOUT") == pytest.approx(1.0)
+        v2.land(wait=True)
+    finally:
+        v2.close()
