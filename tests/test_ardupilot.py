@@ -17,7 +17,7 @@ from pymavlink import mavutil
 from aircatch.messages import BodyVelocityCommand
 from aircatch.vehicle.clock import ScaledClock
 from aircatch.vehicle.interface import FlightMode
-from aircatch.vehicle.mavlink_config import MavlinkConfig
+from aircatch.vehicle.mavlink_config import ArmServoConfig, MavlinkConfig
 from aircatch.vehicle.mavlink_vehicle import MavlinkVehicle, VehicleLinkError
 
 SITL = Path(os.environ.get("AIRCATCH_ARDUPILOT_SITL",
@@ -67,13 +67,13 @@ def arducopter(tmp_path_factory):
     log.close()
 
 
-def _connect(cfg, clock):
+def _connect(cfg, clock, **kw):
     """The bridge on SERIAL0, which SITL opens a moment after it starts (and only SERIAL0 until
     a client has come)."""
     end = time.monotonic() + 30
     while True:
         try:
-            return MavlinkVehicle("uav", cfg, clock=clock).connect()
+            return MavlinkVehicle("uav", cfg, clock=clock, **kw).connect()
         except VehicleLinkError:
             if time.monotonic() > end:
                 raise
@@ -133,8 +133,18 @@ def test_the_bridge_flies_arducopter_and_its_guided_timeout_stops_a_dead_compani
     v = _connect(untouched, clock)
     assert v.param("GUID_TIMEOUT") == pytest.approx(3.0)
     v.close()
-    v = _connect(cfg, clock)
+    v = _connect(cfg, clock, arm=ArmServoConfig(channel=10, pwm_retracted=1100, pwm_extended=1900), stroke_m=0.45)
     try:
+        # The arm's output taken by another function: ArduPilot refuses DO_SET_SERVO.  Logged
+        # with its reason, not the end of the flight.
+        v.set_param("SERVO10_FUNCTION", 33)  # motor 1
+        v.set_arm_extension(0.45)
+        end = time.monotonic() + 20
+        while not v.refusals:
+            assert time.monotonic() < end, "DO_SET_SERVO was not refused"
+            time.sleep(0.1)
+        assert "servo 10 to 1900 us refused" in v.refusals[0] and v.error is None
+        v.set_param("SERVO10_FUNCTION", 0)
         end = time.monotonic() + 120
         while not any("is using GPS" in x[2] for x in v.status_texts):
             assert time.monotonic() < end, "the EKF never started using GPS"
@@ -175,3 +185,104 @@ def test_the_bridge_flies_arducopter_and_its_guided_timeout_stops_a_dead_compani
         v2.land(wait=True)
     finally:
         v2.close()
+
+
+def test_the_runner_on_arducopter_lands_when_its_video_ends_in_flight(arducopter, make_scenario, tmp_path):
+    import yaml
+    from test_runner_safety import _sky_video
+
+    from aircatch.config.models import Role
+    from aircatch.onboard.runner import OnboardRunner
+    from aircatch.vehicle.mavlink_config import FlyConfig
+
+    clock = ScaledClock(SPEEDUP)
+    url = f"tcp:127.0.0.1:{arducopter}"
+    # On the ground, disarmed and with its EKF on GPS before the runner takes over (an operator
+    # starts it so; the previous test's landing may still be finishing).
+    v = _connect(MavlinkConfig(url=url, heartbeat_timeout_s=30.0, autopilot_params={}), clock)
+    try:
+        # LOCAL_POSITION_NED flows once the EKF has its origin; GPS is in use a moment later.
+        end = time.monotonic() + 120
+        while v.armed or not v.has_state():
+            assert time.monotonic() < end, f"armed {v.armed}, EKF position {v.has_state()}"
+            time.sleep(0.2)
+        time.sleep(1.0)
+    finally:
+        v.close()
+    sc = make_scenario()
+    (tmp_path / "scenario.yaml").write_text(yaml.safe_dump(sc.model_dump(mode="json")))
+    _sky_video(tmp_path / "sky.mp4", 20.0)
+    cfg = FlyConfig.model_validate({
+        "scenario": str(tmp_path / "scenario.yaml"), "drone_detector": False, "time_scale": SPEEDUP,
+        "max_duration_s": 150.0, "mavlink": {"url": url, "heartbeat_timeout_s": 30.0},
+        "safety": {"camera_timeout_s": 1.0, "land_after_s": 3.0}})
+    res = OnboardRunner(cfg, Role.GRABBER, cameras=[f"grabber_body={tmp_path / 'sky.mp4'}"]).run()
+    events = [e for _, e in res.safety_events]
+    assert res.error is None, res.error
+    assert any(s.startswith("transit") for _, s in res.mission_log), res.mission_log
+    assert any("holding (camera_lost)" in e for e in events) and any("landing" in e for e in events), events
+    # Back on the ground and disarmed: ArduPilot's own word, on a fresh link.
+    v = _connect(MavlinkConfig(url=url, heartbeat_timeout_s=30.0, autopilot_params={}), clock)
+    try:
+        time.sleep(0.5)
+        assert not v.armed and v.state().p_W[2] < 0.5
+    finally:
+        v.close()
+
+
+def test_sigint_on_arducopter_retracts_the_arm_and_lands(arducopter, make_scenario, tmp_path):
+    import threading
+
+    import yaml
+    from test_runner_safety import _sky_video
+
+    from aircatch.config.models import Role
+    from aircatch.onboard.runner import OnboardRunner
+    from aircatch.vehicle.mavlink_config import FlyConfig
+
+    clock = ScaledClock(SPEEDUP)
+    url = f"tcp:127.0.0.1:{arducopter}"
+    v = _connect(MavlinkConfig(url=url, heartbeat_timeout_s=30.0, autopilot_params={}), clock)
+    try:
+        end = time.monotonic() + 120
+        while v.armed or not v.has_state():
+            assert time.monotonic() < end, f"armed {v.armed}, EKF position {v.has_state()}"
+            time.sleep(0.2)
+        time.sleep(1.0)
+    finally:
+        v.close()
+    sc = make_scenario()
+    (tmp_path / "scenario.yaml").write_text(yaml.safe_dump(sc.model_dump(mode="json")))
+    _sky_video(tmp_path / "sky.mp4", 120.0)
+    cfg = FlyConfig.model_validate({
+        "scenario": str(tmp_path / "scenario.yaml"), "drone_detector": False, "time_scale": SPEEDUP,
+        "max_duration_s": 150.0, "mavlink": {"url": url, "heartbeat_timeout_s": 30.0},
+        "arm_servo": {"channel": 10}})
+    runner = OnboardRunner(cfg, Role.GRABBER, cameras=[f"grabber_body={tmp_path / 'sky.mp4'}"])
+
+    def operator():
+        # In the air after the take-off, the arm out, the operator presses Ctrl-C.
+        end = time.monotonic() + 60
+        while time.monotonic() < end:
+            a = runner.agent
+            if a is not None and a.state is not None and a.state.value not in ("wait_for_report", "takeoff"):
+                break
+            time.sleep(0.05)
+        runner.safe.set_arm_extension(0.45)
+        time.sleep(0.5)
+        runner.request_abort("SIGINT")
+
+    th = threading.Thread(target=operator, daemon=True)
+    th.start()
+    res = runner.run()
+    th.join(timeout=5)
+    events = [e for _, e in res.safety_events]
+    assert res.error is None, res.error
+    assert any("abort (SIGINT): land" in e for e in events), events
+    assert runner.vehicle.arm_extension_commanded == 0.0
+    v = _connect(MavlinkConfig(url=url, heartbeat_timeout_s=30.0, autopilot_params={}), clock)
+    try:
+        time.sleep(0.5)
+        assert not v.armed and v.state().p_W[2] < 0.5
+    finally:
+        v.close()
