@@ -12,7 +12,8 @@ import yaml
 from mavlink_fakes import free_base_port
 
 from aircatch.config.models import Role
-from aircatch.experiments.sitl import SitlOptions, SitlServer
+from aircatch.experiments.sitl import SitlServer
+from aircatch.vehicle.copter_endpoint import SitlOptions
 from aircatch.onboard.runner import OnboardRunner
 from aircatch.vehicle.interface import FlightMode
 from aircatch.vehicle.mavlink_config import FlyConfig

@@ -11,7 +11,8 @@ import pytest
 from mavlink_fakes import free_base_port
 from pymavlink import mavutil
 
-from aircatch.experiments.sitl import SitlOptions, SitlServer
+from aircatch.experiments.sitl import SitlServer
+from aircatch.vehicle.copter_endpoint import SitlOptions
 from aircatch.messages import BodyVelocityCommand, PositionCommand
 from aircatch.vehicle import mavlink_messages as mm
 from aircatch.vehicle.clock import ScaledClock

@@ -329,7 +329,8 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
     import logging
 
     from aircatch.config import load_scenario
-    from aircatch.experiments.sitl import SitlOptions, run_sitl
+    from aircatch.experiments.sitl import run_sitl
+    from aircatch.vehicle.copter_endpoint import SitlOptions
     from aircatch.mission.udp_comms import parse_address
     from aircatch.vehicle.mavlink_config import ArmServoConfig
 

@@ -1,6 +1,6 @@
 """The MAVLink messages the bridge sends and how ArduCopter reads them, in one place for the
 bridge (:mod:`aircatch.vehicle.mavlink_vehicle`), the simulator's endpoint
-(:mod:`aircatch.experiments.sitl`) and the tests.
+(:mod:`aircatch.vehicle.copter_endpoint`) and the tests.
 
 Facts used, from ArduPilot's "Copter Commands in Guided Mode"
 (https://ardupilot.org/dev/docs/copter-commands-in-guided-mode.html) and ArduCopter's
