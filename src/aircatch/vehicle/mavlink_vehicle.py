@@ -314,17 +314,7 @@ class MavlinkVehicle(Vehicle):
         result is in ``accept``."""
         tries = self.cfg.command_retries + 1
         for attempt in range(tries):
-            with self._lock:
-                self._acks.pop(command, None)
-            self._send(factory(attempt))
-            deadline = time.monotonic() + self._wall(self.cfg.command_timeout_s)
-            with self._ack_cv:
-                while command not in self._acks and not self._stop.is_set():
-                    left = deadline - time.monotonic()
-                    if left <= 0:
-                        break
-                    self._ack_cv.wait(timeout=min(left, 0.1))
-                ack = self._acks.get(command)
+            ack = self._request(self._acks, command, factory(attempt))
             if ack is not None:
                 result = ack[0]
                 if result == mav.MAV_RESULT_IN_PROGRESS:
@@ -336,16 +326,31 @@ class MavlinkVehicle(Vehicle):
         raise VehicleCommandError(f"{self.name}: no COMMAND_ACK for {what} ({_command_name(command)}) "
                                   f"after {tries} tries")
 
+    def _request(self, replies: dict, key, msg):
+        """Send ``msg`` and wait up to the command time-out for the reader to file its reply
+        under ``key`` in ``replies`` (the acks, the parameter values); the reply, or None."""
+        with self._lock:
+            replies.pop(key, None)
+        self._send(msg)
+        deadline = time.monotonic() + self._wall(self.cfg.command_timeout_s)
+        with self._ack_cv:
+            while key not in replies and not self._stop.is_set():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._ack_cv.wait(timeout=min(left, 0.1))
+            return replies.get(key)
+
     # ============================================================================ parameters
     def param(self, name: str) -> float:
         """Read one autopilot parameter (PARAM_REQUEST_READ, answered by PARAM_VALUE)."""
-        return self._param_exchange(name, lambda: mav.MAVLink_param_request_read_message(
+        return self._param_exchange(name, mav.MAVLink_param_request_read_message(
             self.target_system, self.target_component, name.encode(), -1), "read")
 
     def set_param(self, name: str, value: float) -> float:
         """Set one autopilot parameter and return the value the autopilot reports back; raise
         :class:`VehicleCommandError` unless it took (an unknown name, a value out of range)."""
-        got = self._param_exchange(name, lambda: mav.MAVLink_param_set_message(
+        got = self._param_exchange(name, mav.MAVLink_param_set_message(
             self.target_system, self.target_component, name.encode(), float(value), mav.MAV_PARAM_TYPE_REAL32),
             f"set to {value:g}")
         if abs(got - value) > 1e-4 * max(1.0, abs(value)):
@@ -353,18 +358,10 @@ class MavlinkVehicle(Vehicle):
                                       f"reports {got:g}")
         return got
 
-    def _param_exchange(self, name: str, message, what: str) -> float:
-        """Send ``message()`` until a PARAM_VALUE of ``name`` arrives after it (retried as a
-        command is)."""
+    def _param_exchange(self, name: str, msg, what: str) -> float:
+        """Send ``msg`` until a PARAM_VALUE of ``name`` arrives after it (retried as a command is)."""
         for _ in range(self.cfg.command_retries + 1):
-            with self._lock:
-                self._param_values.pop(name, None)
-            self._send(message())
-            deadline = time.monotonic() + self._wall(self.cfg.command_timeout_s)
-            with self._ack_cv:
-                while name not in self._param_values and time.monotonic() < deadline and not self._stop.is_set():
-                    self._ack_cv.wait(timeout=0.05)
-                got = self._param_values.get(name)
+            got = self._request(self._param_values, name, msg)
             if got is not None:
                 return got
         raise VehicleCommandError(f"{self.name}: parameter {name} ({what}): no PARAM_VALUE after "
