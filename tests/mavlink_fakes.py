@@ -3,6 +3,7 @@ streams the telemetry it is given, and records everything the bridge sends (deco
 
 from __future__ import annotations
 
+import contextlib
 import socket
 import threading
 import time
@@ -131,3 +132,21 @@ def free_base_port(n: int = 1, lo: int = 20000, hi: int = 60000, offsets=(0, 100
             for s in socks:
                 s.close()
     raise RuntimeError("no free ports")
+
+
+@contextlib.contextmanager
+def running_sitl(scenario, speedup: float, duration_s: float = 400.0):
+    """``aircatch sitl`` in-process on a thread (no camera feeds): yields (server, MAVLink port)."""
+    from aircatch.experiments.sitl import SitlServer
+    from aircatch.vehicle.copter_endpoint import SitlOptions
+
+    port = free_base_port(1)
+    srv = SitlServer(scenario, SitlOptions(base_port=port, camera_mode="none", speedup=speedup))
+    th = threading.Thread(target=srv.run, args=(duration_s,), daemon=True)
+    th.start()
+    try:
+        yield srv, port
+    finally:
+        srv.stopped = True
+        th.join(timeout=5)
+        srv.close()

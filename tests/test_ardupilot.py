@@ -6,18 +6,25 @@ within 1.5 s of its last command.  Skipped where the SITL build is not present."
 
 import math
 import os
+import random
+import socket
 import subprocess
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from pymavlink import mavutil
+from test_runner_safety import _sky_video
 
+from aircatch.config.models import Role
 from aircatch.messages import BodyVelocityCommand
+from aircatch.onboard.runner import OnboardRunner
 from aircatch.vehicle.clock import ScaledClock
 from aircatch.vehicle.interface import FlightMode
-from aircatch.vehicle.mavlink_config import ArmServoConfig, MavlinkConfig
+from aircatch.vehicle.mavlink_config import ArmServoConfig, FlyConfig, MavlinkConfig
 from aircatch.vehicle.mavlink_vehicle import MavlinkVehicle, VehicleLinkError
 
 SITL = Path(os.environ.get("AIRCATCH_ARDUPILOT_SITL",
@@ -29,9 +36,6 @@ pytestmark = [pytest.mark.slow,
 
 def _free_instance() -> int:
     """An instance number N whose TCP ports (SERIAL0-2 at 5760 + 10 N + 0, 2, 3) are free."""
-    import random
-    import socket
-
     # SITL keeps the instance in a byte: -I 277 listens where -I 21 does.
     for inst in random.Random().sample(range(1, 250), 249):
         socks = []
@@ -101,8 +105,6 @@ class _SpeedLog:
     """(wall time, autopilot time, horizontal speed) of every LOCAL_POSITION_NED, read on a thread."""
 
     def __init__(self, mon):
-        import threading
-
         self.mon, self.samples, self._stop = mon, [], threading.Event()
         self._th = threading.Thread(target=self._run, daemon=True)
         self._th.start()
@@ -187,19 +189,16 @@ def test_the_bridge_flies_arducopter_and_its_guided_timeout_stops_a_dead_compani
         v2.close()
 
 
-def test_the_runner_on_arducopter_lands_when_its_video_ends_in_flight(arducopter, make_scenario, tmp_path):
-    import yaml
-    from test_runner_safety import _sky_video
+def _untouched_link(port, clock):
+    """A bridge that sets no parameters: the test's own look at the vehicle."""
+    return _connect(MavlinkConfig(url=f"tcp:127.0.0.1:{port}", heartbeat_timeout_s=30.0, autopilot_params={}),
+                    clock)
 
-    from aircatch.config.models import Role
-    from aircatch.onboard.runner import OnboardRunner
-    from aircatch.vehicle.mavlink_config import FlyConfig
 
-    clock = ScaledClock(SPEEDUP)
-    url = f"tcp:127.0.0.1:{arducopter}"
-    # On the ground, disarmed and with its EKF on GPS before the runner takes over (an operator
-    # starts it so; the previous test's landing may still be finishing).
-    v = _connect(MavlinkConfig(url=url, heartbeat_timeout_s=30.0, autopilot_params={}), clock)
+def _ready_on_the_ground(port, clock):
+    """Disarmed and with its EKF on GPS before the runner takes over, as an operator starts it
+    (a previous test's landing may still be finishing)."""
+    v = _untouched_link(port, clock)
     try:
         # LOCAL_POSITION_NED flows once the EKF has its origin; GPS is in use a moment later.
         end = time.monotonic() + 120
@@ -209,20 +208,11 @@ def test_the_runner_on_arducopter_lands_when_its_video_ends_in_flight(arducopter
         time.sleep(1.0)
     finally:
         v.close()
-    sc = make_scenario()
-    (tmp_path / "scenario.yaml").write_text(yaml.safe_dump(sc.model_dump(mode="json")))
-    _sky_video(tmp_path / "sky.mp4", 20.0)
-    cfg = FlyConfig.model_validate({
-        "scenario": str(tmp_path / "scenario.yaml"), "drone_detector": False, "time_scale": SPEEDUP,
-        "max_duration_s": 150.0, "mavlink": {"url": url, "heartbeat_timeout_s": 30.0},
-        "safety": {"camera_timeout_s": 1.0, "land_after_s": 3.0}})
-    res = OnboardRunner(cfg, Role.GRABBER, cameras=[f"grabber_body={tmp_path / 'sky.mp4'}"]).run()
-    events = [e for _, e in res.safety_events]
-    assert res.error is None, res.error
-    assert any(s.startswith("transit") for _, s in res.mission_log), res.mission_log
-    assert any("holding (camera_lost)" in e for e in events) and any("landing" in e for e in events), events
-    # Back on the ground and disarmed: ArduPilot's own word, on a fresh link.
-    v = _connect(MavlinkConfig(url=url, heartbeat_timeout_s=30.0, autopilot_params={}), clock)
+
+
+def _assert_landed_and_disarmed(port, clock):
+    """ArduPilot's own word, on a fresh link."""
+    v = _untouched_link(port, clock)
     try:
         time.sleep(0.5)
         assert not v.armed and v.state().p_W[2] < 0.5
@@ -230,35 +220,32 @@ def test_the_runner_on_arducopter_lands_when_its_video_ends_in_flight(arducopter
         v.close()
 
 
-def test_sigint_on_arducopter_retracts_the_arm_and_lands(arducopter, make_scenario, tmp_path):
-    import threading
-
-    import yaml
-    from test_runner_safety import _sky_video
-
-    from aircatch.config.models import Role
-    from aircatch.onboard.runner import OnboardRunner
-    from aircatch.vehicle.mavlink_config import FlyConfig
-
-    clock = ScaledClock(SPEEDUP)
-    url = f"tcp:127.0.0.1:{arducopter}"
-    v = _connect(MavlinkConfig(url=url, heartbeat_timeout_s=30.0, autopilot_params={}), clock)
-    try:
-        end = time.monotonic() + 120
-        while v.armed or not v.has_state():
-            assert time.monotonic() < end, f"armed {v.armed}, EKF position {v.has_state()}"
-            time.sleep(0.2)
-        time.sleep(1.0)
-    finally:
-        v.close()
-    sc = make_scenario()
-    (tmp_path / "scenario.yaml").write_text(yaml.safe_dump(sc.model_dump(mode="json")))
-    _sky_video(tmp_path / "sky.mp4", 120.0)
-    cfg = FlyConfig.model_validate({
+def _runner(port, make_scenario, tmp_path, video_s, **cfg):
+    """The grabber's runner on a grey-sky video of ``video_s`` mission seconds."""
+    (tmp_path / "scenario.yaml").write_text(yaml.safe_dump(make_scenario().model_dump(mode="json")))
+    _sky_video(tmp_path / "sky.mp4", video_s)
+    fly = FlyConfig.model_validate({
         "scenario": str(tmp_path / "scenario.yaml"), "drone_detector": False, "time_scale": SPEEDUP,
-        "max_duration_s": 150.0, "mavlink": {"url": url, "heartbeat_timeout_s": 30.0},
-        "arm_servo": {"channel": 10}})
-    runner = OnboardRunner(cfg, Role.GRABBER, cameras=[f"grabber_body={tmp_path / 'sky.mp4'}"])
+        "max_duration_s": 150.0, "mavlink": {"url": f"tcp:127.0.0.1:{port}", "heartbeat_timeout_s": 30.0}, **cfg})
+    return OnboardRunner(fly, Role.GRABBER, cameras=[f"grabber_body={tmp_path / 'sky.mp4'}"])
+
+
+def test_the_runner_on_arducopter_lands_when_its_video_ends_in_flight(arducopter, make_scenario, tmp_path):
+    clock = ScaledClock(SPEEDUP)
+    _ready_on_the_ground(arducopter, clock)
+    res = _runner(arducopter, make_scenario, tmp_path, 20.0,
+                  safety={"camera_timeout_s": 1.0, "land_after_s": 3.0}).run()
+    events = [e for _, e in res.safety_events]
+    assert res.error is None, res.error
+    assert any(s.startswith("transit") for _, s in res.mission_log), res.mission_log
+    assert any("holding (camera_lost)" in e for e in events) and any("landing" in e for e in events), events
+    _assert_landed_and_disarmed(arducopter, clock)
+
+
+def test_sigint_on_arducopter_retracts_the_arm_and_lands(arducopter, make_scenario, tmp_path):
+    clock = ScaledClock(SPEEDUP)
+    _ready_on_the_ground(arducopter, clock)
+    runner = _runner(arducopter, make_scenario, tmp_path, 120.0, arm_servo={"channel": 10})
 
     def operator():
         # In the air after the take-off, the arm out, the operator presses Ctrl-C.
@@ -280,9 +267,4 @@ def test_sigint_on_arducopter_retracts_the_arm_and_lands(arducopter, make_scenar
     assert res.error is None, res.error
     assert any("abort (SIGINT): land" in e for e in events), events
     assert runner.vehicle.arm_extension_commanded == 0.0
-    v = _connect(MavlinkConfig(url=url, heartbeat_timeout_s=30.0, autopilot_params={}), clock)
-    try:
-        time.sleep(0.5)
-        assert not v.armed and v.state().p_W[2] < 0.5
-    finally:
-        v.close()
+    _assert_landed_and_disarmed(arducopter, clock)

@@ -3,17 +3,20 @@ in flight is a lost camera (hold, then land), any other end of the run hands the
 autopilot's LAND (or RTL), and a UAV without peers flies without a comms key.  Flown against the
 ``aircatch sitl`` endpoint in-process, and with recording fakes."""
 
-import threading
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import cv2
 import numpy as np
 import pytest
 import yaml
-from mavlink_fakes import free_base_port
+from mavlink_fakes import running_sitl
 
 from aircatch.config.models import Role
-from aircatch.experiments.sitl import SitlServer
-from aircatch.vehicle.copter_endpoint import SitlOptions
 from aircatch.onboard.runner import OnboardRunner
 from aircatch.vehicle.interface import FlightMode
 from aircatch.vehicle.mavlink_config import FlyConfig
@@ -34,11 +37,7 @@ def _sky_video(path, seconds, fps=30):
 
 def test_a_video_that_ends_in_flight_is_a_lost_camera_and_the_vehicle_lands(make_scenario, tmp_path):
     sc = make_scenario()
-    port = free_base_port(1)
-    srv = SitlServer(sc, SitlOptions(base_port=port, camera_mode="none", speedup=SPEEDUP))
-    th = threading.Thread(target=srv.run, args=(400.0,), daemon=True)
-    th.start()
-    try:
+    with running_sitl(sc, SPEEDUP) as (srv, port):
         (tmp_path / "scenario.yaml").write_text(yaml.safe_dump(sc.model_dump(mode="json")))
         # Mission seconds: the video lasts 12 s, long enough for the take-off.  No peers and no
         # comms key: a UAV flying alone needs none.
@@ -58,10 +57,6 @@ def test_a_video_that_ends_in_flight_is_a_lost_camera_and_the_vehicle_lands(make
         # The run ended with the vehicle on the ground, not hovering where the video stopped.
         assert runner.vehicle.mode() in (FlightMode.LANDED, FlightMode.DISARMED)
         assert srv.sim.world.body_state("grabber").p[2] < 0.5
-    finally:
-        srv.stopped = True
-        th.join(timeout=5)
-        srv.close()
 
 
 class _FlyingVehicle:
@@ -119,19 +114,16 @@ def test_a_stalled_runner_is_stopped_by_the_autopilot_and_resumes_on_fresh_state
     # kill -STOP freezes the runner's own watchdog with it: only the autopilot's GUIDED time-out,
     # which the runner sets to 1 s at connect, can stop the vehicle.  The stall is 2.5 mission
     # seconds: past that time-out, short of ArduCopter's default 3 s.
-    import math
-    import os
-    import signal
-    import subprocess
-    import sys
-    import time
-
     speedup = 2.0
     sc = make_scenario(target={"pattern": {"type": "hover", "center_m": [6.0, 0.0, 8.0]}})
-    port = free_base_port(1)
-    srv = SitlServer(sc, SitlOptions(base_port=port, camera_mode="none", speedup=speedup))
-    th = threading.Thread(target=srv.run, args=(400.0,), daemon=True)
-    th.start()
+    with running_sitl(sc, speedup) as (srv, port):
+        text = _fly_and_stall(srv, port, sc, speedup, tmp_path)
+    assert "GUID_TIMEOUT 3 -> 1" in text
+    assert "stalled for" in text and "autopilot_link_lost" not in text, text[-3000:]
+
+
+def _fly_and_stall(srv, port, sc, speedup, tmp_path):
+    """An `aircatch fly` process searching on the spot, stopped for 2.5 mission seconds; its log."""
     (tmp_path / "scenario.yaml").write_text(yaml.safe_dump(sc.model_dump(mode="json")))
     _sky_video(tmp_path / "sky.mp4", 90.0)
     (tmp_path / "fly.yaml").write_text(yaml.safe_dump({
@@ -163,9 +155,4 @@ def test_a_stalled_runner_is_stopped_by_the_autopilot_and_resumes_on_fresh_state
         if proc.poll() is None:
             proc.kill()
         log.close()
-        srv.stopped = True
-        th.join(timeout=5)
-        srv.close()
-    text = (tmp_path / "fly.log").read_text()
-    assert "GUID_TIMEOUT 3 -> 1" in text
-    assert "stalled for" in text and "autopilot_link_lost" not in text, text[-3000:]
+    return (tmp_path / "fly.log").read_text()

@@ -3,16 +3,13 @@ written from ArduPilot's documentation (as MAVProxy would send it), so the endpo
 independently of the bridge; then flown by the bridge itself."""
 
 import math
-import threading
 import time
 
 import numpy as np
 import pytest
-from mavlink_fakes import free_base_port
+from mavlink_fakes import running_sitl
 from pymavlink import mavutil
 
-from aircatch.experiments.sitl import SitlServer
-from aircatch.vehicle.copter_endpoint import SitlOptions
 from aircatch.messages import BodyVelocityCommand, PositionCommand
 from aircatch.vehicle import mavlink_messages as mm
 from aircatch.vehicle.clock import ScaledClock
@@ -26,14 +23,8 @@ SPEEDUP = 4.0
 
 @pytest.fixture
 def sitl(make_scenario):
-    port = free_base_port(1)
-    srv = SitlServer(make_scenario(), SitlOptions(base_port=port, camera_mode="none", speedup=SPEEDUP))
-    th = threading.Thread(target=srv.run, args=(300.0,), daemon=True)
-    th.start()
-    yield srv, port
-    srv.stopped = True
-    th.join(timeout=5)
-    srv.close()
+    with running_sitl(make_scenario(), SPEEDUP, 300.0) as (srv, port):
+        yield srv, port
 
 
 def _sim_wait(srv, pred, sim_s, what="", conn=None):
