@@ -17,6 +17,7 @@ import yaml
 from mavlink_fakes import running_sitl
 
 from aircatch.config.models import Role
+from aircatch.mission.grabber import GrabberAgent
 from aircatch.onboard.runner import OnboardRunner
 from aircatch.vehicle.interface import FlightMode
 from aircatch.vehicle.mavlink_config import FlyConfig
@@ -55,6 +56,36 @@ def test_a_video_that_ends_in_flight_is_a_lost_camera_and_the_vehicle_lands(make
         assert any("holding (camera_lost)" in e for e in events), events
         assert any("landing" in e for e in events), events
         # The run ended with the vehicle on the ground, not hovering where the video stopped.
+        assert runner.vehicle.mode() in (FlightMode.LANDED, FlightMode.DISARMED)
+        assert srv.sim.world.body_state("grabber").p[2] < 0.5
+
+
+def test_a_mission_that_raises_in_flight_lands_the_vehicle_and_the_run_fails(make_scenario, tmp_path,
+                                                                            monkeypatch):
+    # A bug or an unforeseen input in the mission's tick, once the UAV is in the air: the runner
+    # stops ticking the mission, the safety layer lands, and the run reports the error.
+    sc = make_scenario()
+    raised = []
+
+    def failing_tick(self, t, _tick=GrabberAgent.tick):
+        _tick(self, t)
+        if any(s.startswith("transit") for _, s in self.log):
+            raised.append(t)
+            raise ZeroDivisionError("injected")
+
+    monkeypatch.setattr(GrabberAgent, "tick", failing_tick)
+    with running_sitl(sc, SPEEDUP) as (srv, port):
+        (tmp_path / "scenario.yaml").write_text(yaml.safe_dump(sc.model_dump(mode="json")))
+        _sky_video(tmp_path / "sky.mp4", 60.0)
+        cfg = FlyConfig.model_validate({
+            "scenario": str(tmp_path / "scenario.yaml"), "drone_detector": False, "time_scale": SPEEDUP,
+            "max_duration_s": 120.0, "mavlink": {"url": f"udpout:127.0.0.1:{port}", "watchdog_timeout_s": 1.0}})
+        runner = OnboardRunner(cfg, Role.GRABBER, cameras=[f"grabber_body={tmp_path / 'sky.mp4'}"])
+        res = runner.run()
+        assert len(raised) == 1  # not ticked again after it raised
+        assert not res.ok and "ZeroDivisionError: injected" in res.error, res.error
+        assert any("abort (internal error: ZeroDivisionError)" in e for _, e in res.safety_events), \
+            res.safety_events
         assert runner.vehicle.mode() in (FlightMode.LANDED, FlightMode.DISARMED)
         assert srv.sim.world.body_state("grabber").p[2] < 0.5
 

@@ -153,6 +153,7 @@ class OnboardRunner:
         self._abort_reason = ""
         self._closers: list = []
         self.agent: Agent | None = None
+        self._tick_error: str | None = None
 
     # --------------------------------------------------------------------------- building
     def _clock(self):
@@ -277,9 +278,13 @@ class OnboardRunner:
             if not self.dry_run:
                 self._preflight(clock)
             self._loop(clock)
+            error = self._tick_error
         except AircatchError as e:
             error = str(e)
             log.error("%s", e)
+        except Exception as e:  # noqa: BLE001 - a bug must still end in the hand-over and an error
+            error = f"{type(e).__name__}: {e}"
+            log.exception("%s: the runner failed", self.uav.name)
         finally:
             self._hand_over()
             for sig, h in old.items():
@@ -386,13 +391,11 @@ class OnboardRunner:
             err = getattr(vehicle, "error", None)
             if err is not None:
                 raise err
-            if self._arm_est is not None:
-                self._arm_est.update(t, getattr(vehicle, "arm_extension_commanded", 0.0))
-            try:
-                agent.tick(t)
-            except AircatchError as e:
-                if "received yet" not in str(e):
-                    raise
+            if self._tick_error is None:
+                try:
+                    self._mission_tick(t)
+                except Exception as e:  # noqa: BLE001 - see _mission_failed
+                    self._mission_failed(t, e)
             while n_log < len(agent.log):
                 lt, text = agent.log[n_log]
                 n_log += 1
@@ -437,6 +440,24 @@ class OnboardRunner:
                 clock.sleep(wait)
             else:
                 next_t = clock()
+
+    def _mission_tick(self, t: float) -> None:
+        if self._arm_est is not None:
+            self._arm_est.update(t, getattr(self.vehicle, "arm_extension_commanded", 0.0))
+        try:
+            self.agent.tick(t)
+        except AircatchError as e:
+            if "received yet" not in str(e):
+                raise
+
+    def _mission_failed(self, t: float, e: Exception) -> None:
+        """Whatever the mission's tick raises (a bug, an input nothing foresaw) must not drop the
+        vehicle or leave it commanding nothing: the traceback is logged, the mission is no longer
+        ticked, and the safety layer lands (or returns) while the loop keeps supervising; the run
+        then ends in error, so `aircatch fly` exits non-zero."""
+        self._tick_error = f"the mission failed at {t:.2f} s: {type(e).__name__}: {e}"
+        log.error("%s: %s; aborting", self.uav.name, self._tick_error, exc_info=e)
+        self.safe.abort(t, f"internal error: {type(e).__name__}")
 
     def _result(self, clock, wall: float, error: str | None) -> FlyResult:
         a = self.agent
