@@ -347,7 +347,17 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
     opts = SitlOptions(base_port=args.base_port, camera_base_port=args.camera_base_port, host=args.host,
                        speedup=args.speedup, camera_mode=args.camera, outs=tuple(parse_address(o) for o in args.out),
                        arm_servo=arm, wait_clients=args.wait_clients)
-    result = run_sitl(sc, opts, args.duration or sc.sim.duration_s)
+    ardupilot = None
+    if args.autopilot == "ardupilot":
+        import tempfile
+        from pathlib import Path
+
+        from aircatch.experiments.ardupilot_sitl import ArdupilotOptions, find_arducopter
+
+        workdir = Path(args.ardupilot_dir) if args.ardupilot_dir else Path(tempfile.mkdtemp(prefix="aircatch-ardupilot-"))
+        ardupilot = ArdupilotOptions(binary=find_arducopter(args.arducopter), workdir=workdir,
+                                     instance_base=args.ardupilot_instance, sim_port_base=args.ardupilot_json_port)
+    result = run_sitl(sc, opts, args.duration or sc.sim.duration_s, ardupilot=ardupilot)
     d = result.to_dict()
     if args.json:
         print(json.dumps(d, indent=2))
@@ -547,6 +557,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="servo output driving the arm (default 9,1100,1900)")
     s.add_argument("--wait-clients", action="store_true",
                    help="start the clock when every grabber and tracker has a MAVLink client")
+    s.add_argument("--autopilot", choices=["sim", "ardupilot"], default="sim",
+                   help="sim: the fast simulated autopilot (default); ardupilot: one ArduCopter SITL "
+                        "process per grabber and tracker, flying this world through its JSON interface")
+    s.add_argument("--arducopter", default=None, metavar="PATH",
+                   help="the arducopter SITL binary or its folder (default $AIRCATCH_ARDUPILOT_SITL, or on PATH)")
+    s.add_argument("--ardupilot-instance", type=int, default=0, metavar="N",
+                   help="first SITL instance: UAV i's SERIAL0 is TCP 5760 + 10 (N + i) (default 0)")
+    s.add_argument("--ardupilot-json-port", type=int, default=9002, metavar="PORT",
+                   help="UAV i's JSON physics link on udp PORT + i (default 9002)")
+    s.add_argument("--ardupilot-dir", default=None, metavar="DIR",
+                   help="folder for the instances' parameters, eeprom and logs (default a new temporary one)")
     s.add_argument("--json", action="store_true")
     s.add_argument("-v", "--verbose", action="store_true")
     s.set_defaults(func=_cmd_sitl)

@@ -2,8 +2,12 @@
 endpoint that answers like ArduCopter, so the onboard software (``aircatch fly``), MAVProxy or a
 ground station can fly it.
 
-Each UAV i of the scenario is a :class:`aircatch.vehicle.copter_endpoint.CopterEndpoint` on UDP
-``host:base_port + i`` with system id ``i + 1``.
+With the simulated autopilot (the default), each UAV i of the scenario is a
+:class:`aircatch.vehicle.copter_endpoint.CopterEndpoint` on UDP ``host:base_port + i`` with
+system id ``i + 1``.  With ArduPilot in the loop, each grabber and tracker is flown by its own
+``arducopter`` SITL process through ArduPilot's JSON physics interface
+(:mod:`aircatch.experiments.ardupilot_sitl`), on its SERIAL0 TCP port; the world steps in
+lock-step with them, and idle UAVs stay on the ground.
 
 Cameras: UDP ``host:camera_base_port + i`` streams the UAV's cameras (see
 :mod:`aircatch.onboard.camera_feed`): detections of the fast camera model (``model``), or rendered
@@ -23,6 +27,7 @@ import numpy as np
 
 from aircatch.config.models import Role, Scenario
 from aircatch.errors import AircatchError
+from aircatch.experiments.ardupilot_sitl import ArdupilotOptions, ArdupilotWorld, for_ardupilot
 from aircatch.experiments.referee import Referee
 from aircatch.experiments.simulation import Simulation
 from aircatch.vehicle.copter_endpoint import CLIENT_TIMEOUT_S, CopterEndpoint, SitlError, SitlOptions, open_udp
@@ -129,25 +134,37 @@ class SitlResult:
 class SitlServer:
     """The world plus one :class:`CopterEndpoint` (and :class:`CameraFeed`) per UAV."""
 
-    def __init__(self, scenario: Scenario, opts: SitlOptions, seed: int | None = None) -> None:
+    def __init__(self, scenario: Scenario, opts: SitlOptions, seed: int | None = None,
+                 ardupilot: ArdupilotOptions | None = None) -> None:
         if not opts.speedup > 0:
             raise SitlError(f"--speedup must be positive, got {opts.speedup}")
         if opts.camera_mode not in ("model", "render", "none"):
             raise SitlError(f"camera mode must be model, render or none, got {opts.camera_mode!r}")
+        if ardupilot is not None:
+            scenario = for_ardupilot(scenario)
         self.scenario = scenario
         self.opts = opts
         self.sim = Simulation(scenario, seed=seed)
         # Judges the world as in a mission run; here it only reports, the run goes on.
         self.referee = Referee(self.sim.world, scenario.referee)
         self.endpoints: list[CopterEndpoint] = []
+        self.ardupilot: ArdupilotWorld | None = None
         self.feeds: list[CameraFeed] = []
         self.rig = None
         cam_base = opts.camera_base_port if opts.camera_base_port is not None else opts.base_port + 100
         streams = np.random.SeedSequence([self.sim.seed, 7]).spawn(len(scenario.uavs))
         try:
+            if ardupilot is not None:
+                flown = [u for u in self.sim.scenario.uavs if u.role != Role.IDLE]
+                self.ardupilot = ArdupilotWorld(
+                    self.sim.world, flown, binary=ardupilot.binary, workdir=ardupilot.workdir,
+                    instance_base=ardupilot.instance_base, sim_port_base=ardupilot.sim_port_base,
+                    speedup=opts.speedup, arm=opts.arm_servo, grab_rc_channel=ardupilot.grab_rc_channel,
+                    host=opts.host)
             for i, u in enumerate(scenario.uavs):
-                self.endpoints.append(CopterEndpoint(self.sim, self.sim.vehicles[u.name], i + 1, opts,
-                                                     opts.base_port + i))
+                if ardupilot is None:
+                    self.endpoints.append(CopterEndpoint(self.sim, self.sim.vehicles[u.name], i + 1, opts,
+                                                         opts.base_port + i))
                 if opts.camera_mode != "none" and u.cameras:
                     if self.rig is None:
                         from aircatch.world.cameras import CameraRig
@@ -165,8 +182,13 @@ class SitlServer:
         self.stopped = False
 
     def describe(self) -> str:
-        lines = [f"aircatch sitl: scenario {self.scenario.name}, speed-up {self.opts.speedup:g}x"]
+        lines = [f"aircatch sitl: scenario {self.scenario.name}, speed-up {self.opts.speedup:g}x"
+                 + (", ArduPilot in the loop" if self.ardupilot is not None else "")]
         feeds = {f.name: f for f in self.feeds}
+        if self.ardupilot is not None:
+            lines += self.ardupilot.describe()
+            lines += [f"  {n:10s} cameras sitl:{self.opts.host}:{f.port}" for n, f in feeds.items()]
+            return "\n".join(lines)
         for ep in self.endpoints:
             f = feeds.get(ep.name)
             lines.append(f"  {ep.name:10s} sysid {ep.sysid}  mavlink udp {self.opts.host}:{ep.port}"
@@ -178,6 +200,8 @@ class SitlServer:
 
     def run(self, duration_s: float, progress=None) -> SitlResult:
         """Run until ``duration_s`` of simulated time (or :attr:`stopped` is set)."""
+        if self.ardupilot is not None:
+            return self._run_lockstep(duration_s, progress)
         sim = self.sim
         speed = self.opts.speedup
         wall0 = time.monotonic()
@@ -221,6 +245,44 @@ class SitlServer:
             wall = time.monotonic() - wall0
         return self.result(wall)
 
+    def _run_lockstep(self, duration_s: float, progress) -> SitlResult:
+        """The world at ArduPilot's frames: it waits for the first instance to start (a MAVLink
+        client on its SERIAL0; with ``wait_clients``, for all of them), then steps whenever every
+        started instance has sent its outputs, no faster than ``speedup``."""
+        apw, w, speed = self.ardupilot, self.sim.world, self.opts.speedup
+        wall0 = time.monotonic()
+        sim_wall0, t0 = None, 0.0
+        last_warn = -math.inf
+        try:
+            while w.t < duration_s - 1e-9 and not self.stopped:
+                waiting = apw.waiting_for(0.05)
+                idle = apw.not_started()
+                if sim_wall0 is None:
+                    if len(idle) == len(apw.flown) or (self.opts.wait_clients and idle):
+                        continue
+                    sim_wall0, t0 = time.monotonic(), w.t
+                    log.info("ArduPilot has started: the simulation runs%s",
+                             f" (waiting for {', '.join(idle)})" if idle else "")
+                if waiting:
+                    continue
+                apw.step()
+                t = w.t
+                if apw.frames % w.substeps == 0:
+                    self.referee.observe()
+                    for f in self.feeds:
+                        f.update(t)
+                    self._report_events(progress)
+                lag = (time.monotonic() - sim_wall0) - (t - t0) / speed
+                if lag < 0:
+                    time.sleep(-lag)
+                elif lag > 1.0 and time.monotonic() - last_warn > 10.0:
+                    last_warn = time.monotonic()
+                    log.warning("simulation is %.1f s behind real time x%g: ArduPilot in the loop is slower "
+                                "than that here", lag, speed)
+        finally:
+            wall = time.monotonic() - wall0
+        return self.result(wall)
+
     def _watch(self, t: float) -> None:
         """Log autopilot mode changes and upsets (tilt beyond 60 degrees)."""
         for n, v in self.sim.vehicles.items():
@@ -257,6 +319,8 @@ class SitlServer:
                           {ep.name: dict(ep.received) for ep in self.endpoints})
 
     def close(self) -> None:
+        if self.ardupilot is not None:
+            self.ardupilot.close()
         for ep in self.endpoints:
             ep.close()
         for f in self.feeds:
@@ -266,14 +330,14 @@ class SitlServer:
 
 
 def run_sitl(scenario: Scenario, opts: SitlOptions, duration_s: float, seed: int | None = None,
-             out=None) -> SitlResult:
+             out=None, ardupilot: ArdupilotOptions | None = None) -> SitlResult:
     """Run the simulator until ``duration_s`` or SIGINT/SIGTERM, then report; the endpoints and
     the events are printed to ``out`` (stderr by default)."""
     import signal
     import threading
 
     out = sys.stderr if out is None else out
-    server = SitlServer(scenario, opts, seed)
+    server = SitlServer(scenario, opts, seed, ardupilot)
     print(server.describe(), file=out, flush=True)
     old = {}
 

@@ -20,6 +20,7 @@ from typing import TextIO
 import numpy as np
 
 from aircatch.config import load_scenario
+from aircatch.config.airframe_geometry import boot_position
 from aircatch.config.models import CommsConfig, Role, Scenario, UavConfig
 from aircatch.errors import AircatchError, ScenarioError
 from aircatch.mission.agent import Agent, TargetKnowledge
@@ -174,18 +175,20 @@ class OnboardRunner:
         from aircatch.vehicle.mavlink_vehicle import MavlinkVehicle
 
         mcfg = cfg.mavlink if self.connect_url is None else cfg.mavlink.model_copy(update={"url": self.connect_url})
-        origin = mcfg.local_origin_W_m if mcfg.local_origin_W_m is not None else u.start_m
+        origin = mcfg.local_origin_W_m if mcfg.local_origin_W_m is not None else boot_position(u)
         has_arm = u.manipulator is not None
         v = MavlinkVehicle(u.name, mcfg, origin, arm=cfg.arm_servo if has_arm else None,
                            stroke_m=u.manipulator.stroke_m if has_arm else None,
                            grab=cfg.grab_switch if has_arm else None, clock=clock)
         self._closers.append(v.close)
         v.connect()
-        deadline = time.monotonic() + mcfg.heartbeat_timeout_s
+        deadline = time.monotonic() + mcfg.position_timeout_s
         while not v.has_state():
+            if self._abort.is_set():
+                raise AircatchError(f"{u.name}: aborted before the autopilot had a position")
             if time.monotonic() > deadline:
-                raise AircatchError(f"{u.name}: no position and attitude from the autopilot; is "
-                                    "LOCAL_POSITION_NED streamed (EKF origin set)?")
+                raise AircatchError(f"{u.name}: no position and attitude from the autopilot within "
+                                    f"{mcfg.position_timeout_s:g} s; is LOCAL_POSITION_NED streamed (EKF origin set)?")
             time.sleep(0.05)
         return v
 

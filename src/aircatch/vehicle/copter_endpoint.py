@@ -38,6 +38,7 @@ from typing import Protocol
 
 import numpy as np
 
+from aircatch.config.airframe_geometry import boot_position
 from aircatch.errors import AircatchError
 from aircatch.messages import BodyVelocityCommand, PositionCommand
 from aircatch.vehicle import mavlink_messages as mm
@@ -115,7 +116,8 @@ class CopterEndpoint:
         self.sock = open_udp(opts.host, port)
         self.mav = mm.parser(sysid, mav.MAV_COMP_ID_AUTOPILOT1)
         self.clients: dict[tuple[str, int], float] = {}
-        self.origin_W = np.array(vehicle.cfg.start_m, float)
+        # As ArduPilot's: where the IMU stood at boot (vehicle/mavlink_config.py local_origin_W_m).
+        self.origin_W = np.array(boot_position(vehicle.cfg), float)
         self.custom_mode = mm.COPTER_MODE_STABILIZE
         self.armed = False
         self._armed_at = 0.0
@@ -367,9 +369,7 @@ class CopterEndpoint:
         self.servo_pwm[channel] = pwm
         a = self.opts.arm_servo
         if channel == a.channel and self.veh.cfg.manipulator is not None:
-            stroke = a.stroke_m or self.veh.cfg.manipulator.stroke_m
-            f = (pwm - a.pwm_retracted) / (a.pwm_extended - a.pwm_retracted)
-            self.veh.set_arm_extension(min(max(f, 0.0), 1.0) * stroke)
+            self.veh.set_arm_extension(a.extension_m(pwm, self.veh.cfg.manipulator.stroke_m))
         return mav.MAV_RESULT_ACCEPTED
 
     def _start_rtl(self) -> None:

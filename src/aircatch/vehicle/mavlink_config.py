@@ -43,6 +43,10 @@ class MavlinkConfig(StrictModel):
     target_system: Annotated[int, Field(ge=1, le=255)] | None = None
     target_component: Annotated[int, Field(ge=0, le=255)] = 1
     heartbeat_timeout_s: Pos = 10.0
+    # After the heartbeat, how long to wait for the first position (s): an autopilot just
+    # switched on streams LOCAL_POSITION_NED only once its EKF has aligned and has a GNSS fix and
+    # an origin (ArduCopter SITL: about 40 s after boot; a real receiver's cold start takes longer).
+    position_timeout_s: Pos = 120.0
     # A COMMAND_LONG is re-sent this often (with confirmation + 1) until acknowledged.
     command_timeout_s: Pos = 1.5
     command_retries: Annotated[int, Field(ge=0, le=10)] = 3
@@ -70,8 +74,9 @@ class MavlinkConfig(StrictModel):
     # Telemetry older than this counts as lost (lidar, position) (s).
     telemetry_timeout_s: Pos = 1.0
     # Where the EKF origin (LOCAL_POSITION_NED's zero) is in the mission's world frame (m, ENU).
-    # None: the UAV's start position in the scenario (ArduPilot sets its EKF origin where it
-    # first gets a position, i.e. where it was switched on).
+    # None: where the body origin stands at the UAV's start in the scenario, its start position
+    # raised by its landing gear's height (ArduPilot sets its EKF origin where its IMU was when
+    # it first got a position, i.e. where it was switched on).
     local_origin_W_m: Vec3 | None = None
 
 
@@ -86,6 +91,18 @@ class ArmServoConfig(StrictModel):
     stroke_m: Pos | None = None
     # The PWM is re-sent at least this often while unchanged (s): a lost command is repaired.
     refresh_s: Pos = 2.0
+
+    @model_validator(mode="after")
+    def _distinct(self) -> "ArmServoConfig":
+        if self.pwm_retracted == self.pwm_extended:
+            raise ValueError("pwm_retracted and pwm_extended must differ")
+        return self
+
+    def extension_m(self, pwm: int, stroke_m: float) -> float:
+        """The arm's extension (m) that an output of ``pwm`` drives it to: linear between the
+        retracted and the extended PWM, clamped to the stroke (``stroke_m`` unless configured)."""
+        f = (pwm - self.pwm_retracted) / (self.pwm_extended - self.pwm_retracted)
+        return min(max(f, 0.0), 1.0) * (self.stroke_m or stroke_m)
 
 
 class GrabSource(str, enum.Enum):

@@ -212,6 +212,7 @@ class MavlinkVehicle(Vehicle):
         self._phase = _Phase.IDLE
         self._airborne = False
         self._takeoff_z = math.nan
+        self._takeoff_alt = math.nan
         self._kind = _Kind.NONE
         self._vel_cmd: BodyVelocityCommand | None = None
         self._vel_t = -math.inf
@@ -618,7 +619,13 @@ class MavlinkVehicle(Vehicle):
 
     def _check_climb(self) -> None:
         if self._phase == _Phase.CLIMBING and self._p_ned is not None and math.isfinite(self._takeoff_z):
-            if -self._p_ned[2] + self.origin_W[2] >= self._takeoff_z - self.cfg.takeoff_tolerance_m:
+            tol = self.cfg.takeoff_tolerance_m
+            # With a downward rangefinder in use (WPNAV_RFND_USE, on by default), ArduCopter's
+            # take-off altitude is the distance it measures to the ground, not the EKF's height
+            # above the origin: the two differ by the gear's height and the ground's slope.
+            lidar_fresh = self.clock() - self._lidar_t < self.cfg.telemetry_timeout_s
+            if -self._p_ned[2] + self.origin_W[2] >= self._takeoff_z - tol or \
+                    (lidar_fresh and self._lidar_m >= self._takeoff_alt - tol):
                 self._phase = _Phase.FLYING
                 if self._kind == _Kind.NONE:
                     self._kind = _Kind.HOLD
@@ -754,6 +761,7 @@ class MavlinkVehicle(Vehicle):
                           mav.MAV_CMD_NAV_TAKEOFF, f"take-off to {altitude_m:g} m")
             with self._lock:
                 self._takeoff_z = z0 + altitude_m
+                self._takeoff_alt = altitude_m
                 self._airborne = True
                 self._kind = _Kind.NONE
                 self._phase = _Phase.CLIMBING

@@ -17,6 +17,7 @@ import numpy as np
 
 from aircatch.config.models import (AirframeConfig, CameraMount, ManipulatorConfig, ObjectKind,
                                     Scenario, UavConfig)
+from aircatch.config.airframe_geometry import gear_height
 from aircatch.control.mass_properties import ARM_OWN_INERTIA, frame_com
 from aircatch.control.multirotor import max_rotor_thrust, rotor_layout
 from aircatch.geometry.rotations import camera_rotation, euler_to_matrix, matrix_to_quat
@@ -52,20 +53,6 @@ def mujoco_camera_quat(R_MC: np.ndarray) -> np.ndarray:
     """Quaternion of a MuJoCo camera whose OpenCV axes in its parent frame are R_MC.  MuJoCo
     cameras look along their -z with y up, i.e. OpenCV's axes turned by pi about x."""
     return matrix_to_quat(R_MC @ np.diag([1.0, -1.0, -1.0]))
-
-
-def _manipulator_low_point(m: ManipulatorConfig) -> float:
-    return m.mount_m[2] - (m.ring_inner_radius_m + 2 * m.ring_tube_radius_m) - \
-        m.basket_depth_m * math.sin(math.radians(m.basket_tilt_deg))
-
-
-def gear_height(u: UavConfig) -> float:
-    """Height of the body origin above the ground when landed: the landing gear clears the
-    body and, for a grabber, the lowest point of its basket."""
-    low = -u.airframe.body_size_m[2] / 2
-    if u.manipulator is not None:
-        low = min(low, _manipulator_low_point(u.manipulator))
-    return -low + 0.03
 
 
 def _airframe(body: ET.Element, name: str, af: AirframeConfig, mass: float, leg: float,

@@ -71,6 +71,8 @@ class World:
         self.dt_control = self.dt_physics * self.substeps
         self._air_every = int(round(scenario.sim.control_rate_hz / scenario.sim.air_rate_hz))
         self._tick = 0
+        self._substep = 0
+        self._period_slow = False
         self.uav_names = tuple(u.name for u in scenario.uavs)
         self.target_name = scenario.target.name
         self._free = {}
@@ -277,6 +279,21 @@ class World:
             return False
         return -cfg.basket_depth_m <= b0 <= 0.0 and math.hypot(b1, b2) <= cfg.ring_inner_radius_m
 
+    def specific_force(self, name: str) -> tuple[float, float, float]:
+        """What an accelerometer at the origin of body ``name`` reads (m/s^2, body frame): its
+        acceleration over the last physics step less gravity, so (0, 0, g) at rest.  Plain floats:
+        ArduPilot in the loop asks for it every physics step."""
+        if name not in self._free:
+            raise WorldError(f"no free body named {name!r}; have {sorted(self._free)}")
+        va = self._free[name][1]
+        # A free joint's first three velocities are the body origin's, in the world frame.
+        ax, ay, az = self.data.qacc[va:va + 3].tolist()
+        gx, gy, gz = self.model.opt.gravity.tolist()
+        fx, fy, fz = ax - gx, ay - gy, az - gz
+        R = self.body_state(name).R
+        return (R[0] * fx + R[3] * fy + R[6] * fz, R[1] * fx + R[4] * fy + R[7] * fz,
+                R[2] * fx + R[5] * fy + R[8] * fz)
+
     def airborne(self, name: str) -> bool:
         """UAV ``name`` has flown clear of the ground since it last touched it."""
         if name not in self._airborne:
@@ -306,22 +323,13 @@ class World:
     # ----------------------------------------------------------------------------- stepping
     def step(self) -> None:
         """Advance one control period."""
-        self._fly_target()
-        self._drive_arms()
-        slow = self._tick % self._air_every == 0
-        self._tick += 1
-        if slow:
-            self._apply_air()
+        slow = self._begin_period()
         m, d = self.model, self.data
         if self._contact_gate.possible():
             # Something may touch within this period: check every physics step, so that a
             # contact that starts and ends inside it, or a pull on the ball, is seen.
             for _ in range(self.substeps):
-                mujoco.mj_step(m, d)
-                if self.ball_attached:
-                    self._check_release()
-                if d.ncon or self._touching:
-                    self._check_contacts()
+                self._physics_step()
         else:
             # No contact is possible (exact: see ContactGate), so collision detection is off for
             # the period, and with nothing touching the ball no pull can build up and fade
@@ -334,6 +342,40 @@ class World:
                 self._check_release()
             if self._touching:
                 self._check_contacts()
+        self._end_period(slow)
+
+    def step_physics(self) -> None:
+        """Advance one physics step, for a flight controller outside the world that closes its
+        loops at the physics rate (ArduPilot in the loop, one frame per step).  The world's own
+        control-period work (the target's controller, the arms, the air, the geofence) runs at
+        the start and the end of each control period as in :meth:`step`; contacts are checked
+        every step."""
+        if self._substep == 0:
+            self._period_slow = self._begin_period()
+        self._physics_step()
+        self._substep += 1
+        if self._substep == self.substeps:
+            self._substep = 0
+            self._end_period(self._period_slow)
+
+    def _begin_period(self) -> bool:
+        self._fly_target()
+        self._drive_arms()
+        slow = self._tick % self._air_every == 0
+        self._tick += 1
+        if slow:
+            self._apply_air()
+        return slow
+
+    def _physics_step(self) -> None:
+        d = self.data
+        mujoco.mj_step(self.model, d)
+        if self.ball_attached:
+            self._check_release()
+        if d.ncon or self._touching:
+            self._check_contacts()
+
+    def _end_period(self, slow: bool) -> None:
         if not math.isfinite(self._qacc.sum()):
             raise InvalidStateError(f"physics diverged at t={self.t:.3f} s")
         if slow:
