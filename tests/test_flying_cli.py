@@ -1,15 +1,19 @@
 """Happy paths of the flying commands run in-process: `aircatch sitl` (a short run, with a
 ground-station --out address), `aircatch abort`."""
 
+import contextlib
 import json
 import socket
+import threading
 import time
 
 import yaml
+from comms_fakes import KEYS, bus, comms_config
 from mavlink_fakes import free_base_port
 
 from aircatch.cli import main
-from aircatch.mission.udp_comms import OperatorAbort, UdpBus
+from aircatch.mission.comms_keys import private_text
+from aircatch.mission.udp_comms import OperatorAbort
 from aircatch.vehicle import mavlink_messages as mm
 
 
@@ -39,20 +43,55 @@ def test_sitl_command_runs_and_reports(capsys):
         gcs.close()
 
 
-def test_abort_command_reaches_the_uavs(tmp_path, capsys):
-    key = "abort-test-secret-key"
-    uav = UdpBus(("127.0.0.1", 0), [], key.encode())
-    uav.register("grabber")
-    try:
-        cfg = tmp_path / "fly.yaml"
-        cfg.write_text(yaml.safe_dump({"comms": {"key": key, "peers": [f"127.0.0.1:{uav.address[1]}"]}}))
-        assert main(["abort", "--config", str(cfg), "--reason", "bird strike", "--bind", "127.0.0.1:0"]) == 0
-        assert "abort sent to 1 peer" in capsys.readouterr().out
-        end = time.monotonic() + 2.0
-        while not uav.aborts and time.monotonic() < end:
+@contextlib.contextmanager
+def _listening_uav(port):
+    """The grabber's bus hearing the operator, polled and acknowledging aborts as the onboard
+    runner does, on a thread."""
+    uav = bus("grabber", "operator", port=port)
+    stop = threading.Event()
+
+    def run():
+        while not stop.is_set():
             uav.receive(0.0, "grabber")
+            if uav.aborts:
+                uav.acknowledge(0.0, "aborted")
             time.sleep(0.01)
-        assert uav.aborts and isinstance(uav.aborts[0], OperatorAbort) and uav.aborts[0].reason == "bird strike"
-        assert main(["abort", "--reason", "x"]) == 2  # no peers, no key: one-line error
+
+    th = threading.Thread(target=run)
+    th.start()
+    try:
+        yield uav
     finally:
+        stop.set()
+        th.join()
         uav.close()
+
+
+def _operator_config(path, port, key_of="operator"):
+    comms = comms_config("operator", "127.0.0.1:0", [f"127.0.0.1:{port}"], ["grabber"])
+    comms["key"] = private_text(KEYS[key_of])
+    path.write_text(yaml.safe_dump({"comms": comms}))
+    return str(path)
+
+
+def test_abort_command_reaches_the_uavs_and_reports_who_confirmed(tmp_path, capsys):
+    port = free_base_port(1, offsets=(0,))
+    with _listening_uav(port) as uav:
+        cfg = _operator_config(tmp_path / "operator.yaml", port)
+        assert main(["abort", "--config", cfg, "--reason", "bird strike", "--bind", "127.0.0.1:0"]) == 0
+        assert "grabber: confirmed (aborted)" in capsys.readouterr().out
+        assert uav.aborts and isinstance(uav.aborts[0], OperatorAbort) and uav.aborts[0].reason == "bird strike"
+    assert main(["abort", "--reason", "x"]) == 2  # no peers, no key: one-line error
+
+
+def test_abort_command_fails_visibly_when_a_uav_does_not_confirm(tmp_path, capsys):
+    port = free_base_port(1, offsets=(0,))
+    with _listening_uav(port) as uav:
+        # Signed with a key the UAV does not list for the operator.
+        cfg = _operator_config(tmp_path / "operator.yaml", port, key_of="mallory")
+        assert main(["abort", "--config", cfg, "--bind", "127.0.0.1:0", "--timeout", "1"]) == 1
+        out = capsys.readouterr()
+        assert "grabber: NOT confirmed" in out.out and "NOT confirmed by grabber" in out.err
+        assert uav.aborts == [] and uav.stats.rejected_forged > 0
+    # Nobody listening at all.
+    assert main(["abort", "--config", cfg, "--bind", "127.0.0.1:0", "--timeout", "0.5"]) == 1

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -390,15 +391,36 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 
 
 def _cmd_abort(args: argparse.Namespace) -> int:
-    from aircatch.mission.udp_comms import parse_address, send_abort
+    from aircatch.mission.udp_comms import ABORT_TIMEOUT_S, parse_address, send_abort
     from aircatch.vehicle.mavlink_config import load_fly_config
 
     cfg = load_fly_config(args.config)
+    timeout = ABORT_TIMEOUT_S if args.timeout is None else args.timeout
+    if not (0 < timeout < math.inf):
+        raise AircatchError(f"--timeout must be a positive number of seconds, got {args.timeout}")
     peers = [parse_address(p) for p in (args.peer or cfg.comms.peers)]
     if not peers:
         raise AircatchError("no peers: give --peer HOST:PORT or a config with comms.peers")
-    n = send_abort(peers, cfg.comms.secret(), args.reason, bind=parse_address(args.bind))
-    print(f"abort sent to {len(peers)} peer(s), {n} datagram burst(s)")
+    keyring = cfg.comms.keyring()
+    confirmed = send_abort(peers, cfg.comms.identity(args.name), keyring, args.reason,
+                           bind=parse_address(args.bind), timeout_s=timeout, max_age_s=cfg.comms.max_age_s)
+    missing = [n for n in keyring.uavs() if n not in confirmed]
+    for n in keyring.uavs():
+        print(f"  {n}: " + (f"confirmed ({confirmed[n]})" if n in confirmed else "NOT confirmed"))
+    if missing:
+        print(f"abort NOT confirmed by {', '.join(missing)} within {timeout:g} s (wrong key, not "
+              "listening, or not listing this operator): abort them by other means", file=sys.stderr)
+        return 1
+    print(f"abort confirmed by all {len(confirmed)} UAV(s)")
+    return 0
+
+
+def _cmd_keygen(args: argparse.Namespace) -> int:
+    from aircatch.mission.comms_keys import write_key_pair
+
+    path, public = write_key_pair(args.out, args.name)
+    print(f"private key: {path} (keep it on {args.name}'s computer only: comms.key_file)")
+    print(f"public key, for the others' comms.senders:\n  {args.name}: {{role: ROLE, public_key: \"{public}\"}}")
     return 0
 
 
@@ -564,12 +586,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("-v", "--verbose", action="store_true")
     s.set_defaults(func=_cmd_fly)
 
-    s = sub.add_parser("abort", help="send an authenticated operator abort to the UAVs")
-    s.add_argument("--config", default=None, help="fly config holding comms.key and comms.peers")
+    s = sub.add_parser("abort", help="send a signed operator abort to the UAVs and wait for each to confirm it")
+    s.add_argument("--config", default=None, help="config holding the operator's comms.key, comms.peers and comms.senders")
     s.add_argument("--peer", action="append", default=None, metavar="HOST:PORT")
     s.add_argument("--reason", default="operator abort")
     s.add_argument("--bind", default="0.0.0.0:0", help="local address to send from (default any)")
+    s.add_argument("--name", default="operator", help="the operator's name in the UAVs' comms.senders")
+    s.add_argument("--timeout", type=float, default=None,
+                   help="seconds to wait for every UAV's acknowledgement (default: udp_comms.ABORT_TIMEOUT_S, 3)")
     s.set_defaults(func=_cmd_abort)
+
+    s = sub.add_parser("keygen", help="make a comms key pair (Ed25519) for one UAV or operator")
+    s.add_argument("name", help="the UAV's (or operator's) name")
+    s.add_argument("--out", required=True, help="folder for NAME.key (private) and NAME.pub")
+    s.set_defaults(func=_cmd_keygen)
     return p
 
 

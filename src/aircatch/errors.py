@@ -19,3 +19,7 @@ class FrameError(AircatchError):
 
 class WorldError(AircatchError):
     """The simulated world was asked for something it does not have (an unknown body, camera...)."""
+
+
+class CommsError(AircatchError):
+    """The network comms cannot start (a socket, an address, a key) or were used wrongly."""

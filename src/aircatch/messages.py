@@ -419,3 +419,43 @@ class PeerState:
 
     def __post_init__(self) -> None:
         _finite("PeerState", self.t, self.p_W, self.v_W)
+
+
+@dataclass(frozen=True)
+class OperatorAbort:
+    """An operator's order to every UAV to abort the mission (the runner lands or returns)."""
+
+    t: float
+    sender: str
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class AbortAck:
+    """A UAV's word that it took an operator's abort: ``state`` is its safety state after it
+    (``aborted``; ``pilot`` where a pilot flies it and aircatch no longer commands)."""
+
+    t: float
+    sender: str
+    state: str
+
+
+@dataclass(frozen=True)
+class PeerStatus:
+    """A UAV's 1 Hz word that it is alive: its mission state and whether it is armed.  The agents
+    ignore it; the runners' lost-comms failsafe watches for it."""
+
+    t: float
+    sender: str
+    state: str
+    armed: bool
+
+
+@dataclass(frozen=True)
+class Hello:
+    """The network comms' handshake: a receiver's answer to a datagram that did not carry the
+    receiver's current epoch, so that the sender learns it (:mod:`aircatch.mission.udp_comms`).
+    Its epoch travels in the datagram's envelope; the bus delivers it to no agent."""
+
+    t: float
+    sender: str

@@ -196,8 +196,8 @@ class OnboardRunner:
                             "reach this UAV (SIGINT or the pilot's mode switch can)", self.uav.name)
             return MessageBus(CommsConfig(latency_s=0.0, latency_jitter_s=0.0, drop_rate=0.0),
                               np.random.default_rng(0))
-        bus = UdpBus(parse_address(c.bind), [parse_address(p) for p in c.peers], c.secret(),
-                     max_age_s=c.max_age_s, max_rate_hz=c.max_rate_hz)
+        bus = UdpBus(parse_address(c.bind), [parse_address(p) for p in c.peers], c.identity(self.uav.name),
+                     c.keyring(), max_age_s=c.max_age_s, max_rate_hz=c.max_rate_hz)
         self._closers.append(bus.close)
         return bus
 
@@ -375,6 +375,9 @@ class OnboardRunner:
             aborts = getattr(bus, "aborts", None)
             if aborts and safe.safety_state != SafetyState.ABORTED:
                 safe.abort(t, f"operator abort from {aborts[-1].sender}: {aborts[-1].reason}")
+            if aborts:
+                # `aircatch abort` repeats the abort until every UAV has answered it.
+                bus.acknowledge(t, safe.safety_state.value)
             cam_t = [c.last_frame_t for c in self.cams.values()]
             camera_age = (t - min(cam_t)) if cam_t and all(math.isfinite(x) for x in cam_t) else \
                 (t - t_start if cam_t else None)

@@ -10,13 +10,16 @@ from __future__ import annotations
 
 import enum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import yaml
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 
 from aircatch.config.models import StrictModel, Vec3
-from aircatch.errors import ScenarioError
+from aircatch.errors import CommsError, ScenarioError
+from aircatch.mission.comms_keys import Identity, Keyring, Sender, load_private_key, load_public_key
+from aircatch.mission.comms_schema import MAX_NAME_LEN, NAME_PATTERN
+from aircatch.mission.comms_sockets import resolve
 
 Pos = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
@@ -157,40 +160,127 @@ class SafetyConfig(StrictModel):
         return self
 
 
+class SenderConfig(StrictModel):
+    """One sender a UAV (or the operator's ``aircatch abort``) hears: its role, its Ed25519
+    public key (base64 of the 32 bytes as ``aircatch keygen`` writes it, or PEM; inline or in a
+    file), and optionally the address its datagrams must come from (``HOST`` or ``HOST:PORT``)."""
+
+    role: Literal["grabber", "tracker", "idle", "operator"]
+    public_key: str | None = None
+    public_key_file: str | None = None
+    address: str | None = None
+
+    @field_validator("public_key")
+    @classmethod
+    def _public_key(cls, v: str | None) -> str | None:
+        if v is not None:
+            try:
+                load_public_key(v)
+            except CommsError as e:
+                raise ValueError(str(e)) from None
+        return v
+
+    @field_validator("address")
+    @classmethod
+    def _address(cls, v: str | None) -> str | None:
+        if v is not None:
+            _host_port(v)
+        return v
+
+    @model_validator(mode="after")
+    def _one_key(self) -> "SenderConfig":
+        if (self.public_key is None) == (self.public_key_file is None):
+            raise ValueError("give public_key or public_key_file (one of them)")
+        return self
+
+    def sender(self, name: str, where: str) -> Sender:
+        if self.public_key_file is not None:
+            key = load_public_key(_read_key_file(self.public_key_file, f"{where}.public_key_file"),
+                                  f"{where}.public_key_file {self.public_key_file}")
+        else:
+            key = load_public_key(self.public_key, f"{where}.public_key")
+        host = port = None
+        if self.address is not None:
+            host, port = _host_port(self.address)
+            host = resolve((host, 0))[0]
+        return Sender(name, self.role, key, host, port)
+
+
+def _host_port(address: str) -> tuple[str, int | None]:
+    """``HOST`` or ``HOST:PORT`` -> (HOST, PORT or None)."""
+    host, sep, port = address.rpartition(":")
+    if not sep:
+        host, port = address, None
+    elif port.isdigit() and int(port) <= 65535:
+        port = int(port)
+    else:
+        raise ValueError(f"an address is HOST or HOST:PORT, got {address!r}")
+    if not host:
+        raise ValueError(f"an address is HOST or HOST:PORT, got {address!r}")
+    return host, port
+
+
 class NetCommsConfig(StrictModel):
-    """UDP comms between our UAVs (:mod:`aircatch.mission.udp_comms`)."""
+    """UDP comms between our UAVs (:mod:`aircatch.mission.udp_comms`): where this computer
+    listens and sends, its own signing key, and whom it hears."""
 
     bind: str = "127.0.0.1:15700"
     peers: tuple[str, ...] = ()
-    # Shared secret for HMAC-SHA256 (at least 16 characters), or a file holding it.
+    # This computer's Ed25519 private key (base64 of its 32 bytes, or PEM), or a file holding it:
+    # `aircatch keygen NAME --out DIR` makes one.  Its public half goes in the others' senders.
     key: str | None = None
     key_file: str | None = None
+    # Whom this computer hears, by name (the scenario's UAV names; the operator's, `operator` by
+    # default): each with its role, which fixes the messages it may send (only an operator aborts).
+    senders: dict[Annotated[str, Field(pattern=f"^{NAME_PATTERN.pattern}$", max_length=MAX_NAME_LEN)],
+                  SenderConfig] = Field(default_factory=dict)
     # Reports whose send time stamp is further than this from our clock are rejected (s); the
-    # UAVs' clocks must agree to better than this (GPS time, chrony).
-    max_age_s: Pos = 2.0
-    max_rate_hz: Pos = 20.0
+    # UAVs' clocks must agree to better than this (GPS time, chrony).  A minute at most: beyond
+    # it a replay window, not a clock tolerance.
+    max_age_s: Annotated[float, Field(gt=0, le=60, allow_inf_nan=False)] = 2.0
+    # Most messages one sender puts on the link per second (the same on every UAV: receivers
+    # rate-limit each sender from it).
+    max_rate_hz: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] = 20.0
+
+    @field_validator("key")
+    @classmethod
+    def _private_key(cls, v: str | None) -> str | None:
+        if v is not None:
+            try:
+                load_private_key(v)
+            except CommsError as e:
+                raise ValueError(str(e)) from None
+        return v
 
     @model_validator(mode="after")
-    def _key(self) -> "NetCommsConfig":
+    def _one_key(self) -> "NetCommsConfig":
         if self.key is not None and self.key_file is not None:
             raise ValueError("give key or key_file, not both")
-        if self.key is not None and len(self.key) < 16:
-            raise ValueError("key must be at least 16 characters")
         return self
 
-    def secret(self) -> bytes:
-        """The shared key as bytes."""
+    def identity(self, name: str) -> Identity:
+        """This computer's identity on the comms, as ``name``."""
         if self.key_file is not None:
-            try:
-                k = Path(self.key_file).read_bytes().strip()
-            except OSError as e:
-                raise ScenarioError(f"comms.key_file: cannot read {self.key_file}: {e}") from None
-            if len(k) < 16:
-                raise ScenarioError(f"comms.key_file: {self.key_file} holds fewer than 16 bytes")
-            return k
-        if self.key is None:
+            key = load_private_key(_read_key_file(self.key_file, "comms.key_file"),
+                                   f"comms.key_file {self.key_file}")
+        elif self.key is not None:
+            key = load_private_key(self.key, "comms.key")
+        else:
             raise ScenarioError("comms.key (or comms.key_file) is required to fly with other UAVs")
-        return self.key.encode()
+        return Identity(name, key)
+
+    def keyring(self) -> Keyring:
+        """The senders this computer hears; :class:`ScenarioError` when it lists none."""
+        if not self.senders:
+            raise ScenarioError("comms.senders lists nobody: this computer would hear no UAV and no operator")
+        return Keyring([c.sender(n, f"comms.senders.{n}") for n, c in self.senders.items()])
+
+
+def _read_key_file(path: str, where: str) -> bytes:
+    try:
+        return Path(path).read_bytes()
+    except OSError as e:
+        raise ScenarioError(f"{where}: cannot read {path}: {e}") from None
 
 
 class CalibrationConfig(StrictModel):
