@@ -9,6 +9,7 @@ from comms_fakes import bus, free_ports
 
 from aircatch.messages import PeerState
 from aircatch.mission.comms_sockets import OPEN_DRAIN_BUDGET, PEER_DRAIN_BUDGET
+from aircatch.mission.udp_comms import OPEN_VERIFY_BUDGET
 
 FLOOD_S = 1.5
 # Junk as fast as one process sends it: garbage, and datagrams framed as the tracker's (its name
@@ -55,6 +56,7 @@ def test_the_peers_messages_keep_arriving_under_a_flood():
             time.sleep(0.02)
         n_junk = int(flooder.communicate(timeout=10)[0])
         got += sum(isinstance(m, PeerState) for m in b.receive(t, "grabber"))
+        polls += 1
     finally:
         if flooder is not None and flooder.poll() is None:
             flooder.kill()
@@ -67,4 +69,7 @@ def test_the_peers_messages_keep_arriving_under_a_flood():
     # Each poll read at most its budgets, and the peer's messages came through (on one shared
     # socket none did: the kernel dropped them with the junk it had no room for).
     assert junk_read <= polls * (OPEN_DRAIN_BUDGET + PEER_DRAIN_BUDGET)
+    # The junk framed as the tracker's was rate-limited before its signature was checked, and the
+    # checks it got were within the open socket's budget.
+    assert s.dropped_flood > 0 and s.rejected_forged <= polls * OPEN_VERIFY_BUDGET
     assert got >= 0.9 * sent, f"{got} of {sent} peer messages, {junk_read} of {n_junk} junk datagrams read"

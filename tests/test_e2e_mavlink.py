@@ -10,10 +10,10 @@ import time
 
 import pytest
 import yaml
+from comms_fakes import comms_config
 from mavlink_fakes import free_base_port
 
 SPEEDUP = 2.0
-KEY = "e2e-test-shared-secret"
 
 
 def _fixed_collaborative(path):
@@ -30,10 +30,11 @@ def _fixed_collaborative(path):
     return path
 
 
-def _fly_config(path, mav_port, bind, peer, scenario):
+def _fly_config(path, name, mav_port, bind, peer, scenario):
+    other = "tracker" if name == "grabber" else "grabber"
     path.write_text(yaml.safe_dump({
         "scenario": str(scenario),
-        "comms": {"bind": f"127.0.0.1:{bind}", "peers": [f"127.0.0.1:{peer}"], "key": KEY},
+        "comms": comms_config(name, f"127.0.0.1:{bind}", [f"127.0.0.1:{peer}"], [other, "operator"]),
         "drone_detector": False, "time_scale": SPEEDUP, "max_duration_s": 175.0,
         # Mission seconds, which run twice as fast as the wall clock here: on a shared machine a
         # frame or a guidance step may come a few hundred milliseconds late.
@@ -54,8 +55,8 @@ def test_collaborative_capture_with_agent_processes(tmp_path):
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     py = [sys.executable, "-m", "aircatch"]
     scenario = _fixed_collaborative(tmp_path / "collaborative.yaml")
-    _fly_config(tmp_path / "grabber.yaml", base, base + 200, base + 201, scenario)  # scenario UAV 0
-    _fly_config(tmp_path / "tracker.yaml", base + 1, base + 201, base + 200, scenario)  # scenario UAV 1
+    _fly_config(tmp_path / "grabber.yaml", "grabber", base, base + 200, base + 201, scenario)  # scenario UAV 0
+    _fly_config(tmp_path / "tracker.yaml", "tracker", base + 1, base + 201, base + 200, scenario)  # scenario UAV 1
     logs = {n: open(tmp_path / f"{n}.log", "w") for n in ("sitl", "grabber", "tracker")}
     sitl = subprocess.Popen(py + ["sitl", str(scenario), "--base-port", str(base), "--speedup", str(SPEEDUP),
                                   "--wait-clients", "--duration", "195", "--json", "-v"],
@@ -100,6 +101,7 @@ def test_collaborative_capture_with_agent_processes(tmp_path):
     assert tracker["comms"]["sent"] > 20 and grabber["comms"]["delivered"] > 20
     for r in (grabber, tracker):
         assert r["comms"]["rejected_forged"] == 0 and r["comms"]["rejected_replayed"] == 0
+        assert r["comms"]["rejected_malformed"] == 0 and r["comms"]["send_invalid"] == 0
     # The outcome: two processes in real time make each run its own draw of timing, and the
     # run-in is a knife edge in these conditions (about one run in three misses here, and a miss
     # can end with the freed rod striking the grabber: see docs/reproduction.md).  Either way the

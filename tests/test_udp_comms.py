@@ -4,14 +4,15 @@ counted, and the links survive restarts of either side."""
 
 import base64
 import json
+import threading
 import time
 
 import numpy as np
 import pytest
-from comms_fakes import KEYS, bus, free_ports, identity, receive_until
+from comms_fakes import KEYS, bus, free_ports, identity, keyring, receive_until
 
 from aircatch.errors import CommsError
-from aircatch.messages import BallReport, GrabReport, OperatorAbort, PeerStatus
+from aircatch.messages import BallReport, OperatorAbort, PeerStatus
 from aircatch.mission.comms_keys import Identity, load_private_key, load_public_key, public_text
 from aircatch.mission.comms_wire import frame
 from aircatch.mission.udp_comms import UdpBus, UdpLinkStats, parse_address, send_abort
@@ -97,8 +98,6 @@ def test_forged_tampered_and_unlisted_senders_are_rejected(pair):
 
 def test_a_sender_is_tied_to_its_address_when_one_is_listed():
     ta, ga = free_ports(2)
-    from comms_fakes import keyring
-
     b = UdpBus(ga, [ta], identity("grabber"), keyring("tracker", hosts={"tracker": ("127.0.0.1", ta[1])}))
     a = bus("tracker", "grabber", port=ta[1], peers=[ga])
     elsewhere = bus("tracker", "grabber", peers=[ga])  # the tracker's key, from another port
@@ -235,8 +234,6 @@ def test_a_message_that_does_not_fit_the_schema_is_not_sent(pair):
 def test_abort_is_acknowledged_by_the_uavs_that_took_it():
     ta, ga = free_ports(2)
     uavs = [bus("tracker", "operator", port=ta[1]), bus("grabber", "operator", port=ga[1])]
-    import threading
-
     stop = threading.Event()
 
     def runner(u):  # as the onboard runner does: poll, act on the abort, acknowledge
@@ -250,8 +247,6 @@ def test_abort_is_acknowledged_by_the_uavs_that_took_it():
     for th in threads:
         th.start()
     try:
-        from comms_fakes import keyring
-
         confirmed = send_abort([ta, ga], identity("operator"), keyring("tracker", "grabber"), "test abort",
                                bind=("127.0.0.1", 0), timeout_s=1.5)
         assert confirmed == {"tracker": "aborted"}
@@ -296,4 +291,3 @@ def test_bad_inputs():
             bus("grabber", "tracker", port=b.address[1])
     finally:
         b.close()
-    assert GrabReport  # the message types the fuzz test covers are imported there

@@ -144,7 +144,8 @@ class UdpBus:
         self._buckets: dict[tuple[str, tuple[str, int]], TokenBucket] = {}
         self._delivered_seq: dict[tuple[str, str], int] = {}
         self._verify_left = 0
-        self._ack_to: list[tuple[str, int]] = []
+        # The addresses whose aborts await an acknowledgement (a dict for its order, one entry each).
+        self._ack_to: dict[tuple[str, int], None] = {}
         self.last_rx_t = -math.inf
         self.aborts: list[OperatorAbort] = []
 
@@ -292,7 +293,7 @@ class UdpBus:
                 raise SchemaError(f"unknown message type {env.type!r}")
             if not sender.may_send(cls):
                 self.stats.rejected_role += 1
-                log.warning("%s (a %s) may not send %s: dropped", sender.name, sender.role, env.type)
+                log.debug("%s (a %s) may not send %s: dropped", sender.name, sender.role, env.type)
                 return
             msg = decode_message(env.type, env.body)
         except SchemaError as e:
@@ -320,7 +321,8 @@ class UdpBus:
             return
         if isinstance(msg, OperatorAbort):
             self.aborts.append(msg)
-            self._ack_to.append(addr)
+            self._ack_to[addr] = None
+            _forget_oldest(self._ack_to)
         self._deliver(self._localise(msg, env, t), sender.name)
 
     def _hello(self, addr: tuple[str, int], t: float) -> None:

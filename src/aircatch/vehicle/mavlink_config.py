@@ -278,7 +278,7 @@ class NetCommsConfig(StrictModel):
 
 def _read_key_file(path: str, where: str) -> bytes:
     try:
-        return Path(path).read_bytes()
+        return Path(path).expanduser().read_bytes()
     except OSError as e:
         raise ScenarioError(f"{where}: cannot read {path}: {e}") from None
 
