@@ -16,7 +16,7 @@ from aircatch.mission.agent import Agent, TargetKnowledge
 from aircatch.mission.comms import MessageBus
 from aircatch.mission.separation import PeerPrediction, PeerTable, guard_velocity
 from aircatch.mission.tracker import landing_escape
-from aircatch.mission.udp_comms import decode_message, encode_message
+from aircatch.mission.comms_schema import decode_message, encode_message
 
 CFG = SeparationConfig()
 

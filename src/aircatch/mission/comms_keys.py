@@ -43,10 +43,9 @@ _UAV = frozenset({PeerState, PeerStatus, AbortAck, Hello})
 ROLE_MESSAGES: dict[str, frozenset[type]] = {
     "grabber": _UAV | {GrabReport},
     "tracker": _UAV | {BallReport},
-    "idle": _UAV,
     "operator": frozenset({OperatorAbort, Hello}),
 }
-UAV_ROLES = frozenset({"grabber", "tracker", "idle"})
+UAV_ROLES = frozenset({"grabber", "tracker"})
 
 
 def _at(where: str | None, text: str) -> str:

@@ -32,8 +32,9 @@ PEER_DRAIN_BUDGET = 64
 # Datagrams read from the open socket per poll (the operator's, and anything else): rejecting
 # one that is not ours costs a few microseconds, so this is about a millisecond a poll.
 OPEN_DRAIN_BUDGET = 256
-# Receive buffer asked of each socket (bytes): a second of the open socket's drain budget at the
-# runner's poll rate in full-size datagrams.  The kernel caps it at net.core.rmem_max.
+# Receive buffer asked of each socket (bytes): some 800 datagrams of a few hundred bytes (the
+# kernel counts 1-2 KB for each), tens of seconds of a peer at its rate limit, so a stalled loop
+# loses none of them.  The kernel caps it at net.core.rmem_max (often 208 KiB).
 RCVBUF_BYTES = 1 << 20
 _SHARED_PORT = sys.platform.startswith("linux") and hasattr(socket, "SO_REUSEPORT")
 

@@ -165,7 +165,7 @@ class SenderConfig(StrictModel):
     public key (base64 of the 32 bytes as ``aircatch keygen`` writes it, or PEM; inline or in a
     file), and optionally the address its datagrams must come from (``HOST`` or ``HOST:PORT``)."""
 
-    role: Literal["grabber", "tracker", "idle", "operator"]
+    role: Literal["grabber", "tracker", "operator"]
     public_key: str | None = None
     public_key_file: str | None = None
     address: str | None = None
