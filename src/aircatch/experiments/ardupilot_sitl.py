@@ -29,6 +29,7 @@ from pathlib import Path
 
 from aircatch.config.airframe_geometry import boot_position, gear_height
 from aircatch.config.models import Scenario, UavConfig
+from aircatch.control.mass_properties import vehicle_inertia
 from aircatch.experiments.ardupilot_json import (FRAME_CLASS_QUAD, FRAME_TYPE_H, FRAME_RATE_HZ, PWM_MAX,
                                                  PWM_MIN, THRUST_EXPO, ArdupilotLinkError, PhysicsState,
                                                  ServoFrame, parse_servo_packet, rotor_thrusts, servo_pwm,
@@ -83,10 +84,33 @@ def find_arducopter(explicit: str | os.PathLike | None = None) -> Path:
                              "or put arducopter on PATH")
 
 
+# ArduCopter's rate-loop gains for roll and pitch (AC_AttitudeControl_Multi.h defaults) and for
+# yaw (ArduPilot's SITL copter.parm), tuned for a frame like the bare IRIS our airframe is.
+_RATE_GAINS_RP = {"P": 0.135, "I": 0.135, "D": 0.0036}
+_RATE_GAINS_YAW = {"P": 0.3, "I": 0.02}
+
+
+def rate_gains(uav: UavConfig) -> dict[str, float]:
+    """The rate loops' gains for this vehicle: ArduCopter's defaults scaled per axis by its
+    inertia over the bare airframe's.  A rate loop's gain is its torque per unit error over the
+    inertia, so this keeps the defaults' bandwidth; it is what AutoTune finds to first order.
+    A grabber needs it: its arm forward and its battery aft (control/mass_properties.py) make its
+    pitch inertia about six times the bare frame's, and on the defaults its pitch loop is slow
+    enough for the velocity loop to oscillate about it (+-0.8 m/s at 0.7 Hz, measured)."""
+    bare = uav.airframe.inertia_kgm2
+    full = vehicle_inertia(uav)
+    out: dict[str, float] = {}
+    for axis, k in (("RLL", 0), ("PIT", 1)):
+        out.update({f"ATC_RAT_{axis}_{g}": round(v * full[k] / bare[k], 4) for g, v in _RATE_GAINS_RP.items()})
+    out.update({f"ATC_RAT_YAW_{g}": round(v * full[2] / bare[2], 4) for g, v in _RATE_GAINS_YAW.items()})
+    return out
+
+
 def airframe_params(uav: UavConfig, arm: ArmServoConfig, grab_rc_channel: int) -> dict[str, float]:
     """ArduCopter parameters that make it our airframe and wire our arm, switch and lidar."""
     tw = uav.airframe.thrust_to_weight
     return {
+        **rate_gains(uav),
         "FRAME_CLASS": FRAME_CLASS_QUAD, "FRAME_TYPE": FRAME_TYPE_H,
         "MOT_PWM_MIN": PWM_MIN, "MOT_PWM_MAX": PWM_MAX, "MOT_THST_EXPO": THRUST_EXPO,
         # Hover needs 1/(thrust-to-weight) of full thrust; ArduCopter learns it from there.
