@@ -43,8 +43,8 @@ def _error(data) -> str:
     ({"uavs": []}, "uavs"),
     ({"referee": {"min_separation_m": -1.0}}, "referee.min_separation_m"),
     ({"referee": {"min_separation_m": 6.0}}, "separation.guard_distance_m"),
-    ({"uavs": [{"name": "a", "role": "tracker", "separation": {"broadcast_rate_hz": 18.0}}]},
-     "comms.max_rate_hz"),
+    ({"uavs": [{"name": "a", "role": "tracker", "cameras": [{"name": "c"}],
+                "separation": {"broadcast_rate_hz": 18.0}}]}, "comms.max_rate_hz"),
 ])
 def test_bad_scenario_is_rejected_naming_the_field(patch, field):
     data = {**GOOD, **patch}

@@ -55,8 +55,7 @@ def test_forward_velocity_step_rise_time_and_overshoot(make_scenario):
 
 
 def test_body_velocity_is_in_the_heading_frame(make_scenario):
-    sc = make_scenario(uavs=[{"name": "grabber", "role": "grabber", "manipulator": {},
-                              "start_yaw_deg": 90.0}])
+    sc = make_scenario(uavs=[{"name": "grabber", "manipulator": {}, "start_yaw_deg": 90.0}])
     sim, g = _airborne(sc)
     sim.run_for(4.0, _stream(g, [0.0, 2.0, 0.0]))
     v = sim.world.body_state("grabber").v

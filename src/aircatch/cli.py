@@ -55,10 +55,10 @@ def _cmd_world(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     from aircatch.config import load_scenario
     from aircatch.experiments.mission_run import CameraMode, run_mission
-    from aircatch.experiments.run_outputs import RunRecorder
+    from aircatch.experiments.run_outputs import RunRecorder, run_folder
 
     sc = load_scenario(args.scenario, seed=args.seed)
-    out = Path(args.out or f"runs/{sc.name}-seed{sc.seed}-{args.camera}")
+    out = Path(args.out) if args.out else run_folder(f"{sc.name}-seed{sc.seed}-{args.camera}")
     rec = RunRecorder(out, video=not args.no_video)
     result = run_mission(sc, camera=CameraMode(args.camera), hooks=[rec], progress=not args.json)
     rec.finish(result)
@@ -82,11 +82,12 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     from aircatch.config import load_scenario
     from aircatch.experiments.campaign import run_campaign, save_campaign
     from aircatch.experiments.mission_run import CameraMode
+    from aircatch.experiments.run_outputs import run_folder
 
     sc = load_scenario(args.scenario)
     summary = run_campaign(sc, args.trials, workers=args.workers, camera=CameraMode(args.camera),
                            first_seed=args.first_seed, progress=not args.json)
-    out = Path(args.out or f"runs/campaign-{sc.name}-{args.camera}-{args.trials}")
+    out = Path(args.out) if args.out else run_folder(f"campaign-{sc.name}-{args.camera}-{args.trials}")
     save_campaign(summary, out)
     if args.json:
         from dataclasses import asdict
@@ -102,10 +103,11 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
 
 def _cmd_sensitivity(args: argparse.Namespace) -> int:
     from aircatch.config import load_scenario
+    from aircatch.experiments.run_outputs import run_folder
     from aircatch.experiments.sensitivity import sensitivity
 
     sc = load_scenario(args.scenario)
-    out = Path(args.out or f"runs/sensitivity-{sc.name}-{args.trials}")
+    out = Path(args.out) if args.out else run_folder(f"sensitivity-{sc.name}-{args.trials}")
     res = sensitivity(sc, args.trials, args.workers, out, tuple(args.row) if args.row else None)
     print(res.markdown())
     print(f"table written to {out}/sensitivity.md")

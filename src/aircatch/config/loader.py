@@ -5,10 +5,10 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-import yaml
 from pydantic import ValidationError
 
 from aircatch.config.models import Scenario
+from aircatch.data_files import read_yaml
 from aircatch.errors import ScenarioError
 
 _PACKAGE_DIR = "scenarios"
@@ -20,7 +20,7 @@ def available_scenarios() -> dict[str, str]:
     for entry in sorted(resources.files("aircatch.config").joinpath(_PACKAGE_DIR).iterdir(),
                         key=lambda e: e.name):
         if entry.name.endswith(".yaml"):
-            data = yaml.safe_load(entry.read_text())
+            data = read_yaml(Path(str(entry)), "scenario", ScenarioError)
             out[entry.name[:-5]] = str(data.get("description", "")).strip().splitlines()[0] if data.get("description") else ""
     return out
 
@@ -39,10 +39,12 @@ def scenario_path(name_or_path: str | Path) -> Path:
     return Path(str(packaged))
 
 
-def _format(err: ValidationError) -> str:
+def format_validation_error(err: ValidationError, whole: str = "(scenario)") -> str:
+    """Every error of a validation on one line, each naming its field (``whole`` where an error
+    is about the file as a whole, a cross-field check)."""
     lines = []
     for e in err.errors():
-        loc = ".".join(str(x) for x in e["loc"]) or "(scenario)"
+        loc = ".".join(str(x) for x in e["loc"]) or whole
         lines.append(f"field {loc}: {e['msg']}")
     return "; ".join(lines)
 
@@ -54,21 +56,15 @@ def parse_scenario(data: object, source: str = "<data>") -> Scenario:
     try:
         return Scenario.model_validate(data)
     except ValidationError as e:
-        raise ScenarioError(f"{source}: {_format(e)}") from None
+        raise ScenarioError(f"{source}: {format_validation_error(e)}") from None
 
 
 def load_scenario(name_or_path: str | Path, seed: int | None = None) -> Scenario:
     """Load and validate a scenario; ``seed`` overrides the file's seed."""
     path = scenario_path(name_or_path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        raise ScenarioError(f"{path}: not valid YAML: {e}") from None
+    data = read_yaml(path, "scenario", ScenarioError)
     if isinstance(data, dict):
         data.setdefault("name", path.stem)
-    scenario = parse_scenario(data, str(path))
-    if seed is not None:
-        if seed < 0:
-            raise ScenarioError(f"seed must be a non-negative integer, got {seed}")
-        scenario = scenario.model_copy(update={"seed": seed})
-    return scenario
+        if seed is not None:
+            data["seed"] = seed  # validated as the file's own
+    return parse_scenario(data, str(path))

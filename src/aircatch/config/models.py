@@ -1,23 +1,47 @@
 """Typed scenario models.
 
 Every number a user may want to change lives here with its default and its source.  Models are
-strict: an unknown key, a wrong type or an impossible value fails at load with the field named.
-Angles are in degrees where the field name says ``_deg``, radians nowhere in configs.
+strict: an unknown key, a wrong type, a number that is not finite or an impossible value fails at
+load with the field named.  No field takes infinity for "no limit": where a limit may be switched
+off the field is optional and None says so.  Angles are in degrees where the field name says
+``_deg``, radians nowhere in configs.
 """
 
 from __future__ import annotations
 
 import enum
+import math
 from typing import Annotated, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, Strict, model_validator
 
-Vec3 = tuple[float, float, float]
-Pos = Annotated[float, Field(gt=0)]
-NonNeg = Annotated[float, Field(ge=0)]
+# Numbers are strict: YAML reads ``true`` as a boolean, which pydantic's lax mode takes for 1
+# (``duration_s: true`` ran for one second), and "3" for 3.  An int is still accepted as a float.
+Float = Annotated[float, Strict()]
+Int = Annotated[int, Strict()]
+Vec3 = tuple[Float, Float, Float]
+Pos = Annotated[Float, Field(gt=0)]
+NonNeg = Annotated[Float, Field(ge=0)]
 # A calibration error (deg): beyond 10 degrees a mount is not calibrated at all.
-SmallAngle = Annotated[float, Field(ge=-10, le=10)]
-Phase = Annotated[float, Field(ge=0, lt=1)]
+SmallAngle = Annotated[Float, Field(ge=-10, le=10)]
+Phase = Annotated[Float, Field(ge=0, lt=1)]
+# A heading, direction or yaw (deg): a turn either way; more is a typo, not an angle.
+Angle = Annotated[Float, Field(ge=-360, le=360)]
+# A colour component.
+Unit = Annotated[Float, Field(ge=0, le=1)]
+# An image side (px): what MuJoCo's offscreen buffer and a camera's sensor both manage.
+ImageSide = Annotated[Int, Field(gt=0, le=4096)]
+# Longest name: a run's folder adds some 25 characters to a scenario's, and file systems allow 255.
+MAX_NAME_LENGTH = 64
+# Names of UAVs, cameras, the target and objects: they name MuJoCo bodies, log topics and fly
+# config keys.
+Identifier = Annotated[str, Field(min_length=1, max_length=MAX_NAME_LENGTH, pattern=r"^[A-Za-z][A-Za-z0-9_]*$")]
+# A scenario's name also names its run's folder (runs/<name>-seed<N>-<camera>): letters, digits,
+# "_", "-" and ".", first a letter or digit, so that it is one folder's name and never "..".
+ScenarioName = Annotated[str, Field(min_length=1, max_length=MAX_NAME_LENGTH,
+                                    pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")]
+# Largest seed: numpy's and every JSON reader's signed 64-bit integer (it also names run folders).
+MAX_SEED = 2**63 - 1
 
 
 def _ordered(r: tuple[float, float]) -> tuple[float, float]:
@@ -27,12 +51,14 @@ def _ordered(r: tuple[float, float]) -> tuple[float, float]:
 
 
 # A range [low, high] of a drawn condition; a trial draws uniformly within it.
-Range = Annotated[tuple[float, float], AfterValidator(_ordered)]
+Range = Annotated[tuple[Float, Float], AfterValidator(_ordered)]
 NonNegRange = Annotated[tuple[NonNeg, NonNeg], AfterValidator(_ordered)]
 
 
 class StrictModel(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    """Base of every config model: unknown keys, non-finite numbers and late changes are refused."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
 
 class Role(str, enum.Enum):
@@ -41,19 +67,41 @@ class Role(str, enum.Enum):
     IDLE = "idle"
 
 
+# Bounds of the simulation's rates (Hz) and length (s).
+# Physics: MuJoCo's Euler step stays under a third of the fastest thing it integrates (the motors'
+# 15-20 ms time constants, also checked against the rate); beyond 5 kHz (0.2 ms steps) nothing
+# is resolved better and a two-minute run of three UAVs takes hours.
+MIN_PHYSICS_RATE_HZ, MAX_PHYSICS_RATE_HZ = 200.0, 5000.0
+# Control: ArduCopter's main loop runs at 50 to 400 Hz (SCHED_LOOP_RATE); the simulated
+# autopilot's attitude and rate loops are tuned at 100 Hz and need no less than 50.  Its upper
+# bound is the physics rate, which it divides.
+MIN_CONTROL_RATE_HZ = 50.0
+# Air (wind, drag, geofence, grab switch): the switch must read closed for grab_confirm_s (0.3 s)
+# to count, three readings at 10 Hz.
+MIN_AIR_RATE_HZ = 10.0
+# Guidance: at least five commands a second, two and a half per 0.5 s of the onboard watchdog
+# (mavlink.watchdog_timeout_s) that stops the vehicle between two commands.
+MIN_GUIDANCE_RATE_HZ = 5.0
+# Cameras: what a USB or CSI camera delivers, 5 to 240 frames a second.
+MIN_CAMERA_RATE_HZ, MAX_CAMERA_RATE_HZ = 5.0, 240.0
+# An hour: longer than any multirotor's battery lasts (20-30 minutes).
+MAX_DURATION_S = 3600.0
+
+
 class SimConfig(StrictModel):
     """Rates of the simulation loop (DESIGN.md: physics 500 Hz, cameras 30 Hz, guidance 20 Hz)."""
 
-    physics_rate_hz: Pos = 500.0
+    physics_rate_hz: Annotated[Float, Field(ge=MIN_PHYSICS_RATE_HZ, le=MAX_PHYSICS_RATE_HZ)] = 500.0
     # ArduCopter runs its rate loop at 400 Hz; 100 Hz keeps three UAVs above 100x real time and
     # is still four times faster than the motors' time constant.
-    control_rate_hz: Pos = 100.0
+    control_rate_hz: Annotated[Float, Field(ge=MIN_CONTROL_RATE_HZ)] = 100.0
     # Wind, drag, geofence and grab-switch updates: turbulence scale lengths give correlation
     # times of seconds, so 25 Hz resolves them and saves most of the cost of doing it at 100 Hz.
-    air_rate_hz: Pos = 25.0
-    camera_rate_hz: Pos = 30.0
-    guidance_rate_hz: Pos = 20.0
-    duration_s: Pos = 120.0
+    air_rate_hz: Annotated[Float, Field(ge=MIN_AIR_RATE_HZ)] = 25.0
+    # Frames are taken at control ticks: at most the control rate (checked below).
+    camera_rate_hz: Annotated[Float, Field(ge=MIN_CAMERA_RATE_HZ, le=MAX_CAMERA_RATE_HZ)] = 30.0
+    guidance_rate_hz: Annotated[Float, Field(ge=MIN_GUIDANCE_RATE_HZ)] = 20.0
+    duration_s: Annotated[Float, Field(gt=0, le=MAX_DURATION_S)] = 120.0
 
     @model_validator(mode="after")
     def _rates_divide(self) -> "SimConfig":
@@ -67,16 +115,28 @@ class SimConfig(StrictModel):
                 f"air_rate_hz ({self.air_rate_hz}) must divide control_rate_hz ({self.control_rate_hz})")
         if self.guidance_rate_hz > self.control_rate_hz:
             raise ValueError("guidance_rate_hz must not exceed control_rate_hz")
+        if self.camera_rate_hz > self.control_rate_hz:
+            raise ValueError(f"camera_rate_hz ({self.camera_rate_hz}) must not exceed control_rate_hz "
+                             f"({self.control_rate_hz}): frames are taken at control ticks")
         return self
+
+
+# Bounds of the arena (m).  Its sides: the tracker's search lanes keep 5 m inside the fence on
+# each side (mission/tracker.py, lawnmower), so a 10 m arena leaves them one lane; the renderer's
+# far plane is 500 m (world/mjcf.py), so a 300 m square's diagonal (424 m) stays in view.  Its
+# height: drones in the open category fly below 120 m (EU 2019/947; the FAA's part 107: 400 ft).
+MIN_ARENA_SIDE_M, MAX_ARENA_SIDE_M = 10.0, 300.0
+MAX_ARENA_HEIGHT_M = 120.0
+ArenaSide = Annotated[Float, Field(ge=MIN_ARENA_SIDE_M, le=MAX_ARENA_SIDE_M)]
 
 
 class ArenaConfig(StrictModel):
     """Flying area: a box centred on the world origin; leaving it is a geofence breach.
     Defaults follow the MBZIRC 2020 arena (about 100 m x 60 m) and a 20 m ceiling."""
 
-    size_x: Pos = 100.0
-    size_y: Pos = 60.0
-    height: Pos = 20.0
+    size_x: ArenaSide = 100.0
+    size_y: ArenaSide = 60.0
+    height: Annotated[Float, Field(gt=0, le=MAX_ARENA_HEIGHT_M)] = 20.0
 
 
 class TurbulenceConfig(StrictModel):
@@ -100,21 +160,31 @@ class GustConfig(StrictModel):
 class WindConfig(StrictModel):
     mean_speed_mps: NonNeg = 3.0
     # Direction the wind blows towards, ENU azimuth from world x, counter-clockwise.
-    direction_deg: float = 0.0
+    direction_deg: Angle = 0.0
     turbulence: TurbulenceConfig = TurbulenceConfig()
     gusts: GustConfig = GustConfig()
+
+
+# Bounds of a multirotor: the open category's 25 kg (EU 2019/947), and 3 m for any dimension of
+# it or of what it carries (an agricultural DJI Agras T40 spans 2.8 m, propellers included).
+MAX_AIRFRAME_MASS_KG = 25.0
+MAX_PART_SIZE_M = 3.0
+PartSize = Annotated[Float, Field(gt=0, le=MAX_PART_SIZE_M)]
+# A camera or the arm's root, from the body's centre (m, each axis): on the airframe.
+MountOffset = Annotated[Float, Field(ge=-MAX_PART_SIZE_M, le=MAX_PART_SIZE_M)]
 
 
 class AirframeConfig(StrictModel):
     """A quadrotor in X configuration.  Defaults: IRIS (PX4 Gazebo model) scaled to the grabber's
     2.2 kg with its arm and a thrust-to-weight of about 2.5 (DESIGN.md, reference parameters)."""
 
-    mass_kg: Pos = 2.2
+    mass_kg: Annotated[Float, Field(gt=0, le=MAX_AIRFRAME_MASS_KG)] = 2.2
+    # Principal moments (kg m^2); a rigid body's obey the triangle inequality (checked below).
     inertia_kgm2: tuple[Pos, Pos, Pos] = (0.0427, 0.0427, 0.081)
-    arm_length_m: Pos = 0.25
-    prop_radius_m: Pos = 0.128
-    body_size_m: tuple[Pos, Pos, Pos] = (0.47, 0.47, 0.11)
-    thrust_to_weight: Annotated[float, Field(gt=1.0)] = 2.5
+    arm_length_m: PartSize = 0.25
+    prop_radius_m: PartSize = 0.128
+    body_size_m: tuple[PartSize, PartSize, PartSize] = (0.47, 0.47, 0.11)
+    thrust_to_weight: Annotated[Float, Field(gt=1.0)] = 2.5
     motor_time_constant_s: Pos = 0.02
     # Rotor yaw moment per newton of thrust (m), IRIS "momentConstant".
     moment_constant_m: Pos = 0.06
@@ -122,7 +192,16 @@ class AirframeConfig(StrictModel):
     drag_coefficient: tuple[NonNeg, NonNeg, NonNeg] = (0.035, 0.035, 0.07)
     # Fastest horizontal speed the airframe can physically fly (m/s).
     max_speed_mps: Pos = 16.0
-    color_rgba: tuple[float, float, float, float] = (0.2, 0.2, 0.25, 1.0)
+    color_rgba: tuple[Unit, Unit, Unit, Unit] = (0.2, 0.2, 0.25, 1.0)
+
+    @model_validator(mode="after")
+    def _rigid_inertia(self) -> "AirframeConfig":
+        # MuJoCo refuses a body whose moments break it ("inertia must satisfy A + B >= C").
+        a, b, c = self.inertia_kgm2
+        if a + b < c or b + c < a or a + c < b:
+            raise ValueError(f"inertia_kgm2 {self.inertia_kgm2}: no rigid body has these moments "
+                             "(each must be at most the sum of the other two)")
+        return self
 
 
 class AutopilotConfig(StrictModel):
@@ -155,12 +234,12 @@ class AutopilotConfig(StrictModel):
     rate_rp_imax: NonNeg = 200.0
     rate_yaw_p: Pos = 15.0
     # Share of the rotors' torque the attitude loop may use for angular acceleration.
-    attitude_accel_share: Annotated[float, Field(gt=0, le=1)] = 0.5
+    attitude_accel_share: Annotated[Float, Field(gt=0, le=1)] = 0.5
     # Yaw-rate commands are shaped with this angular acceleration (ArduCopter ATC_ACCEL_Y_MAX).
     yaw_accel_max_deg_s2: Pos = 270.0
     max_speed_xy_mps: Pos = 12.0
     max_speed_z_mps: Pos = 3.0
-    max_tilt_deg: Annotated[float, Field(gt=0, lt=80)] = 35.0
+    max_tilt_deg: Annotated[Float, Field(gt=0, lt=80)] = 35.0
     max_yaw_rate_deg_s: Pos = 90.0
     # GUIDED stops the vehicle if no set-point arrives for this long (ArduCopter: 3 s).
     setpoint_timeout_s: Pos = 3.0
@@ -308,8 +387,8 @@ ESTIMATOR_PRESETS: dict[EstimatorPreset, EstimatorErrorParams] = {
 ESTIMATOR_PRESETS[EstimatorPreset.IDEAL] = ESTIMATOR_PRESETS[EstimatorPreset.GNSS].model_copy(
     update=dict.fromkeys(_ERROR_SIZES, 0.0))
 
-_OptNonNeg = Annotated[float, Field(ge=0)] | None
-_OptPos = Annotated[float, Field(gt=0)] | None
+_OptNonNeg = Annotated[Float, Field(ge=0)] | None
+_OptPos = Annotated[Float, Field(gt=0)] | None
 
 
 class EstimatorErrorConfig(StrictModel):
@@ -375,21 +454,51 @@ class CameraMount(str, enum.Enum):
     END_EFFECTOR = "end_effector"
 
 
+# A camera's field of view across the image (deg): from a telephoto lens's degree to a fisheye's
+# 170; a pinhole's image ends before 180.
+MIN_FOV_DEG, MAX_FOV_DEG = 1.0, 170.0
+
+
+class IntrinsicsConfig(StrictModel):
+    """A camera's pinhole intrinsics (px): image size, focal lengths and principal point, as
+    OpenCV's camera matrix has them.  A focal length that gives no camera's field of view, or a
+    principal point off the image, is refused (an infinite fx would blind the camera silently)."""
+
+    width: ImageSide
+    height: ImageSide
+    fx: Pos
+    fy: Pos
+    cx: Float
+    cy: Float
+
+    @model_validator(mode="after")
+    def _a_camera(self) -> "IntrinsicsConfig":
+        for name, f, side in (("fx", self.fx, self.width), ("fy", self.fy, self.height)):
+            fov = math.degrees(2.0 * math.atan(side / (2.0 * f)))
+            if not MIN_FOV_DEG <= fov <= MAX_FOV_DEG:
+                raise ValueError(f"{name} ({f} px) gives a field of view of {fov:.3g} deg across {side} px; "
+                                 f"a camera's is {MIN_FOV_DEG:g}-{MAX_FOV_DEG:g} deg")
+        if not (0.0 <= self.cx <= self.width and 0.0 <= self.cy <= self.height):
+            raise ValueError(f"the principal point (cx {self.cx}, cy {self.cy}) is off the "
+                             f"{self.width}x{self.height} image")
+        return self
+
+
 class CameraConfig(StrictModel):
     """A Logitech C920 at 640x480: fy about 605 px (43.3 deg vertical field of view), 30 Hz."""
 
-    name: str
+    name: Identifier
     mount: CameraMount = CameraMount.BODY
     # Position of the camera in its mount frame (m, FLU); optical axis along mount x, tilted up
     # by pitch_up_deg.
-    position_m: Vec3 = (0.15, 0.0, 0.0)
-    pitch_up_deg: Annotated[float, Field(ge=-90, le=90)] = 0.0
-    width: Annotated[int, Field(gt=0, le=4096)] = 640
-    height: Annotated[int, Field(gt=0, le=4096)] = 480
-    fovy_deg: Annotated[float, Field(gt=1, lt=170)] = 43.3
+    position_m: tuple[MountOffset, MountOffset, MountOffset] = (0.15, 0.0, 0.0)
+    pitch_up_deg: Annotated[Float, Field(ge=-90, le=90)] = 0.0
+    width: ImageSide = 640
+    height: ImageSide = 480
+    fovy_deg: Annotated[Float, Field(ge=MIN_FOV_DEG, le=MAX_FOV_DEG)] = 43.3
     # Exposure to detection (s): the frame reaches perception this much after it was taken,
     # stamped with its exposure time.  The onboard runner's default for a USB camera.
-    latency_s: Annotated[float, Field(ge=0, le=1.0)] = 0.06
+    latency_s: Annotated[Float, Field(ge=0, le=1.0)] = 0.06
     # How far the onboard calibration's camera axes are turned from the true ones (deg, roll,
     # pitch, yaw about the body axes); campaigns draw it per trial (randomize.mount_error_deg).
     calibration_error_deg: tuple[SmallAngle, SmallAngle, SmallAngle] = (0.0, 0.0, 0.0)
@@ -399,20 +508,20 @@ class ManipulatorConfig(StrictModel):
     """Rack-and-pinion arm along body x ending in a ring with forward claws and a basket."""
 
     # Arm root in the body frame (m, FLU): below the body so the ring clears the propellers.
-    mount_m: Vec3 = (0.2, 0.0, -0.12)
-    retracted_length_m: Pos = 0.35
-    stroke_m: Pos = 0.45
+    mount_m: tuple[MountOffset, MountOffset, MountOffset] = (0.2, 0.0, -0.12)
+    retracted_length_m: PartSize = 0.35
+    stroke_m: PartSize = 0.45
     speed_mps: Pos = 0.3
-    ring_inner_radius_m: Pos = 0.16
-    ring_tube_radius_m: Pos = 0.01
-    claw_length_m: Pos = 0.12
-    claw_count: Annotated[int, Field(ge=3, le=16)] = 6
+    ring_inner_radius_m: PartSize = 0.16
+    ring_tube_radius_m: PartSize = 0.01
+    claw_length_m: PartSize = 0.12
+    claw_count: Annotated[Int, Field(ge=3, le=16)] = 6
     # Half-angle of the slot along the top of the ring and basket for the rod (deg); the
     # slot (2 R sin of it, 13 cm by default) must stay narrower than the ball.
-    slot_half_angle_deg: Annotated[float, Field(gt=0, lt=60)] = 22.5
-    basket_depth_m: Pos = 0.3
+    slot_half_angle_deg: Annotated[Float, Field(gt=0, lt=60)] = 22.5
+    basket_depth_m: PartSize = 0.3
     # Axis of the basket pitched down towards its base so a caught ball rolls in, not out.
-    basket_tilt_deg: Annotated[float, Field(ge=0, le=45)] = 12.0
+    basket_tilt_deg: Annotated[Float, Field(ge=0, le=45)] = 12.0
     mass_kg: Pos = 0.3
     # The proximity switches in the base close when the ball's surface is this close to the base.
     switch_gap_m: Pos = 0.03
@@ -490,7 +599,7 @@ class GrabberMissionConfig(StrictModel):
     # this long (s) after the ball was due at it (from its last range and the closing speed):
     # the range's error at under a metre and the ball's settling into the basket take less.
     miss_margin_s: Pos = 0.35
-    max_attempts: Annotated[int, Field(ge=1, le=20)] = 4
+    max_attempts: Annotated[Int, Field(ge=1, le=20)] = 4
     time_limit_s: Pos = 150.0
     # Closest our UAV may come to the target drone's body and propellers, surface to surface (m).
     min_clearance_m: Pos = 0.6
@@ -506,9 +615,17 @@ class GrabberMissionConfig(StrictModel):
     lost_timeout_s: Pos = 2.5
 
 
+# Physics steps that a motor's first-order lag must span at least (Scenario._check_motors_resolved).
+_STEPS_PER_MOTOR_LAG = 3
+
 # Height of a tracker's search above the target drone's highest (m): the two airframes' half
 # spans (0.64 m) plus two GNSS height errors of each (0.5 m sigma, gnss preset).
 _SEARCH_ABOVE_TARGET_M = 2.0
+
+
+# Narrowest lanes of the tracker's search (m): its camera sees tens of metres across, and the
+# lanes are the arena's width over this, thousands of waypoints for a typo of a millimetre.
+MIN_SEARCH_LANE_M = 1.0
 
 
 class TrackerMissionConfig(StrictModel):
@@ -524,7 +641,7 @@ class TrackerMissionConfig(StrictModel):
     # Ball reports to the grabber (Hz).
     report_rate_hz: Pos = 5.0
     # Search pattern: a lawnmower over the arena with this lane spacing (m), at this speed.
-    search_lane_m: Pos = 14.0
+    search_lane_m: Annotated[Float, Field(ge=MIN_SEARCH_LANE_M)] = 14.0
     search_speed_mps: Pos = 6.0
     # Time constant of the low-pass on the ball velocity fed forward while tracking (s), as the
     # grabber's ball_velocity_filter_s.
@@ -565,10 +682,10 @@ class SeparationConfig(StrictModel):
 
 
 class UavConfig(StrictModel):
-    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z][A-Za-z0-9_]*$")]
+    name: Identifier
     role: Role = Role.IDLE
     start_m: Vec3 = (0.0, 0.0, 0.0)
-    start_yaw_deg: float = 0.0
+    start_yaw_deg: Angle = 0.0
     # Altitude the UAV climbs to and holds when a run has nothing else for it to do (m).
     hold_altitude_m: Pos = 6.0
     airframe: AirframeConfig = AirframeConfig()
@@ -592,8 +709,16 @@ class UavConfig(StrictModel):
         names = [c.name for c in self.cameras]
         if len(set(names)) != len(names):
             raise ValueError(f"camera names repeat: {names}")
-        if any(c.mount == CameraMount.END_EFFECTOR for c in self.cameras) and self.manipulator is None:
+        mounts = {c.mount for c in self.cameras}
+        if CameraMount.END_EFFECTOR in mounts and self.manipulator is None:
             raise ValueError("an end_effector camera needs a manipulator")
+        # The grabber finds and tracks the ball with its body camera and runs in with the one in
+        # the basket (mission/grabber.py); the tracker searches with its first camera.
+        if self.role == Role.GRABBER and not {CameraMount.BODY, CameraMount.END_EFFECTOR} <= mounts:
+            raise ValueError("a grabber needs cameras on both mounts: one with mount body and one with "
+                             "mount end_effector")
+        if self.role == Role.TRACKER and not self.cameras:
+            raise ValueError("a tracker needs a camera")
         return self
 
 
@@ -623,7 +748,7 @@ class LinePattern(StrictModel):
 
     type: Literal["line"] = "line"
     center_m: Vec3 = (0.0, 0.0, 8.0)
-    heading_deg: float = 0.0
+    heading_deg: Angle = 0.0
     length_m: Pos = 20.0
     speed_mps: Pos = 1.0
     # Acceleration of the turn-arounds at the ends (m/s^2).
@@ -648,9 +773,9 @@ class Figure8Pattern(StrictModel):
 
     type: Literal["figure8"] = "figure8"
     center_m: Vec3 = (0.0, 0.0, 8.0)
-    heading_deg: float = 0.0
+    heading_deg: Angle = 0.0
     width_m: Pos = 25.0
-    speed_mps: Annotated[float, Field(ge=1.0, le=8.0)] = 5.0
+    speed_mps: Annotated[Float, Field(ge=1.0, le=8.0)] = 5.0
     # Where in its period the pattern is at t = 0 (fraction of the perimeter).
     phase: Phase = 0.0
 
@@ -665,9 +790,9 @@ class RodBallConfig(StrictModel):
     """The 1.5 m rod on a 2-DoF joint under the target and the 18 cm red ball at its end."""
 
     rod_length_m: Pos = 1.5
-    rod_radius_m: Pos = 0.006
+    rod_radius_m: PartSize = 0.006
     rod_mass_kg: Pos = 0.05
-    ball_diameter_m: Pos = 0.18
+    ball_diameter_m: PartSize = 0.18
     # A light foam ball, as used in MBZIRC 2020 Challenge 1.
     ball_mass_kg: Pos = 0.06
     # The ball comes off when the force in its attachment exceeds this (N).
@@ -677,12 +802,12 @@ class RodBallConfig(StrictModel):
     # Damping in the 2-DoF joint (N m s / rad): friction in the pivot.
     joint_damping: NonNeg = 0.002
     # Swing of the rod at the start (deg about the target's x and y axes).
-    initial_swing_deg: tuple[float, float] = (0.0, 0.0)
-    ball_rgba: tuple[float, float, float, float] = (0.85, 0.05, 0.05, 1.0)
+    initial_swing_deg: tuple[Angle, Angle] = (0.0, 0.0)
+    ball_rgba: tuple[Unit, Unit, Unit, Unit] = (0.85, 0.05, 0.05, 1.0)
 
 
 class TargetConfig(StrictModel):
-    name: str = "target"
+    name: Identifier = "target"
     airframe: AirframeConfig = Field(default_factory=mavic_airframe)
     autopilot: AutopilotConfig = Field(default_factory=mavic_autopilot)
     pattern: Pattern = HoverPattern()
@@ -707,13 +832,13 @@ class ObjectKind(str, enum.Enum):
 class StaticObjectConfig(StrictModel):
     """A static object of the scene: the decoys of the perception tests, or an obstacle."""
 
-    name: Annotated[str, Field(pattern=r"^[A-Za-z][A-Za-z0-9_]*$")]
+    name: Identifier
     kind: ObjectKind
     position_m: Vec3
     # Box half sizes (decoy_box, roof, obstacle) or (ball radius, pole height, -) for decoy_ball.
     size_m: tuple[Pos, Pos, Pos] = (0.5, 0.5, 0.5)
-    yaw_deg: float = 0.0
-    rgba: tuple[float, float, float, float] = (0.8, 0.05, 0.05, 1.0)
+    yaw_deg: Angle = 0.0
+    rgba: tuple[Unit, Unit, Unit, Unit] = (0.8, 0.05, 0.05, 1.0)
 
 
 class RenderConfig(StrictModel):
@@ -722,13 +847,13 @@ class RenderConfig(StrictModel):
 
     shadows: bool = False
     reflections: bool = False
-    multisamples: Annotated[int, Field(ge=0, le=16)] = 0
-    chase_width: Annotated[int, Field(gt=0, le=4096)] = 640
-    chase_height: Annotated[int, Field(gt=0, le=4096)] = 480
+    multisamples: Annotated[Int, Field(ge=0, le=16)] = 0
+    chase_width: ImageSide = 640
+    chase_height: ImageSide = 480
     # Chase camera position (m, world); it keeps the target drone in view.  None places it
     # beside the UAVs' start and the target so that all of them are in the picture.
     chase_position_m: Vec3 | None = None
-    chase_fovy_deg: Annotated[float, Field(gt=1, lt=170)] = 55.0
+    chase_fovy_deg: Annotated[Float, Field(ge=MIN_FOV_DEG, le=MAX_FOV_DEG)] = 55.0
 
 
 class CommsConfig(StrictModel):
@@ -736,7 +861,7 @@ class CommsConfig(StrictModel):
 
     latency_s: NonNeg = 0.05
     latency_jitter_s: NonNeg = 0.02
-    drop_rate: Annotated[float, Field(ge=0, le=1)] = 0.05
+    drop_rate: Annotated[Float, Field(ge=0, le=1)] = 0.05
     # Most messages a sender may put on the link per second; more are dropped.
     max_rate_hz: Pos = 20.0
 
@@ -789,7 +914,7 @@ class RandomizeConfig(StrictModel):
     # ball's drawn starting point, in a direction drawn uniformly.
     prior_error_m: NonNegRange | None = None
     # Each camera's calibration error, uniform in +-this on each axis (deg).
-    mount_error_deg: Annotated[float, Field(ge=0, le=10)] = 0.0
+    mount_error_deg: Annotated[Float, Field(ge=0, le=10)] = 0.0
     # The scene's static decoys (decoy_box, decoy_ball, roof) placed this far (m, horizontally)
     # from a point of the target's path drawn uniformly along it.
     decoys_from_path_m: NonNegRange | None = None
@@ -805,9 +930,9 @@ class RefereeConfig(StrictModel):
 
 
 class Scenario(StrictModel):
-    name: str
+    name: ScenarioName
     description: str = ""
-    seed: Annotated[int, Field(ge=0)] = 0
+    seed: Annotated[Int, Field(ge=0, le=MAX_SEED)] = 0
     sim: SimConfig = SimConfig()
     arena: ArenaConfig = ArenaConfig()
     wind: WindConfig = WindConfig()
@@ -852,8 +977,60 @@ class Scenario(StrictModel):
                     f"exceed comms.max_rate_hz ({self.comms.max_rate_hz})")
         if self.randomize is not None:
             self._check_ranges(self.randomize)
+        else:
+            self._check_target_in_arena(None)
         self._check_tracker_above_target()
+        self._check_objects_in_arena()
+        self._check_motors_resolved()
+        self._check_message_rates()
         return self
+
+    def _check_objects_in_arena(self) -> None:
+        ar = self.arena
+        for o in self.objects:
+            x, y, z = o.position_m
+            if abs(x) > ar.size_x / 2 or abs(y) > ar.size_y / 2 or not 0.0 <= z <= ar.height:
+                raise ValueError(f"objects.{o.name}.position_m {o.position_m} is outside the arena")
+
+    def _check_motors_resolved(self) -> None:
+        """Each motor's lag spans a few physics steps: MuJoCo's Euler step of a first-order lag
+        shorter than it is wrong and, under half of it, unstable."""
+        step = 1.0 / self.sim.physics_rate_hz
+        frames = [(f"uavs.{u.name}", u.airframe) for u in self.uavs] + [("target", self.target.airframe)]
+        for where, af in frames:
+            if af.motor_time_constant_s < _STEPS_PER_MOTOR_LAG * step:
+                raise ValueError(
+                    f"{where}.airframe.motor_time_constant_s ({af.motor_time_constant_s} s) must span "
+                    f"{_STEPS_PER_MOTOR_LAG} physics steps of sim.physics_rate_hz ({self.sim.physics_rate_hz} Hz)")
+
+    def _check_message_rates(self) -> None:
+        """Messages go out at guidance steps, and each must come often enough that its receivers
+        do not take it for stale between two."""
+        guidance = self.sim.guidance_rate_hz
+        for u in self.uavs:
+            sep = u.separation
+            if sep.enabled and sep.broadcast_rate_hz > guidance:
+                raise ValueError(f"uavs.{u.name}.separation.broadcast_rate_hz ({sep.broadcast_rate_hz}) must not "
+                                 f"exceed sim.guidance_rate_hz ({guidance}): states go out at guidance steps")
+            for peer in self.uavs:
+                if peer is not u and sep.enabled and peer.separation.enabled \
+                        and 1.0 / sep.broadcast_rate_hz >= peer.separation.stale_s:
+                    raise ValueError(
+                        f"uavs.{u.name}.separation.broadcast_rate_hz ({sep.broadcast_rate_hz}) sends less often "
+                        f"than uavs.{peer.name}.separation.stale_s ({peer.separation.stale_s} s): the peer would "
+                        "take every state for stale")
+            if u.role != Role.TRACKER:
+                continue
+            rate = u.tracker.report_rate_hz
+            if rate > guidance:
+                raise ValueError(f"uavs.{u.name}.tracker.report_rate_hz ({rate}) must not exceed "
+                                 f"sim.guidance_rate_hz ({guidance}): reports go out at guidance steps")
+            for g in self.uavs:
+                if g.role == Role.GRABBER and 1.0 / rate >= g.grabber.stale_report_s:
+                    raise ValueError(
+                        f"uavs.{u.name}.tracker.report_rate_hz ({rate}) reports less often than "
+                        f"uavs.{g.name}.grabber.stale_report_s ({g.grabber.stale_report_s} s): the grabber "
+                        "would take every report for stale")
 
     def _check_tracker_above_target(self) -> None:
         """A tracker's search altitude clears the highest the target drone can fly: its lanes
@@ -866,19 +1043,24 @@ class Scenario(StrictModel):
                     f"uavs.{u.name}.tracker.takeoff_altitude_m ({u.tracker.takeoff_altitude_m} m) must clear the "
                     f"target's highest altitude ({top} m) by {_SEARCH_ABOVE_TARGET_M} m")
 
-    def _check_ranges(self, r: RandomizeConfig) -> None:
-        """Ranges that no trial could fly: outside the arena, too fast, on a pattern without it."""
-        tg, ar, pat = self.target, self.arena, self.target.pattern
+    def _check_target_in_arena(self, r: RandomizeConfig | None) -> None:
+        """The target's pattern, wherever its centre is drawn, stays in the arena."""
+        ar, pat = self.arena, self.target.pattern
         # Reach of the pattern from its centre (m).
         reach = {"hover": 0.0, "line": getattr(pat, "length_m", 0.0) / 2,
                  "figure8": getattr(pat, "width_m", 0.0) / 2}[pat.type]
         for axis, half in (("x", ar.size_x / 2), ("y", ar.size_y / 2)):
-            rng = getattr(r.target, f"center_{axis}_m")
+            rng = getattr(r.target, f"center_{axis}_m") if r is not None else None
             lo, hi = rng if rng is not None else (pat.center_m["xy".index(axis)],) * 2
             if lo - reach < -half or hi + reach > half:
-                raise ValueError(
-                    f"randomize.target.center_{axis}_m [{lo}, {hi}] with the pattern's reach of {reach} m "
-                    f"leaves the arena (+-{half} m)")
+                field = f"randomize.target.center_{axis}_m [{lo}, {hi}]" if rng is not None else \
+                    f"target.pattern.center_m {axis} ({lo})"
+                raise ValueError(f"{field} with the pattern's reach of {reach} m leaves the arena (+-{half} m)")
+
+    def _check_ranges(self, r: RandomizeConfig) -> None:
+        """Ranges that no trial could fly: outside the arena, too fast, on a pattern without it."""
+        tg, ar, pat = self.target, self.arena, self.target.pattern
+        self._check_target_in_arena(r)
         if r.target.altitude_m is not None:
             lo, hi = r.target.altitude_m
             low_ball = lo - tg.rod.rod_length_m - tg.rod.ball_diameter_m

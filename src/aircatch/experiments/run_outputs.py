@@ -10,10 +10,32 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from aircatch.errors import AircatchError
 from aircatch.experiments.mcap_log import McapLog
 from aircatch.experiments.mission_run import MissionResult, MissionRun
 from aircatch.experiments.plots import plot_range, plot_trajectories
 from aircatch.experiments.video import TiledVideo, label
+
+
+#: Where the commands put their outputs unless given ``--out``.
+RUNS_DIR = Path("runs")
+
+
+def run_folder(label: str) -> Path:
+    """The default output folder ``RUNS_DIR/label`` of a run, a campaign or a study.
+
+    The label is built from the scenario's name, which validation restricts to one folder name;
+    scenarios made in code are not validated, so the label is checked here too.
+
+    Raises
+    ------
+    AircatchError
+        If the label is not a single folder name inside RUNS_DIR (a separator, "..").
+    """
+    if label in ("", ".", "..") or Path(label).name != label:
+        raise AircatchError(f"output folder {label!r} would not be one folder inside {RUNS_DIR}/: "
+                            "give the scenario a plain name or --out")
+    return RUNS_DIR / label
 
 
 class RunRecorder:

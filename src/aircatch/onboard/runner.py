@@ -86,12 +86,6 @@ def pick_uav(sc: Scenario, role: Role, name: str | None) -> UavConfig:
     raise ScenarioError(f"scenario {sc.name!r} has no {role.value}")
 
 
-def arena_fence(sc: Scenario, margin: float) -> tuple[np.ndarray, np.ndarray]:
-    a = sc.arena
-    return (np.array([-a.size_x / 2 + margin, -a.size_y / 2 + margin, 0.0]),
-            np.array([a.size_x / 2 - margin, a.size_y / 2 - margin, a.height - margin]))
-
-
 def parse_camera_args(args: list[str], uav: UavConfig, cfg: FlyConfig) -> dict[str, str]:
     """Camera name -> source, from ``--camera [NAME=]SOURCE`` and the config.  A bare source goes
     to the UAV's first camera, a ``sitl:`` feed to all of them."""
@@ -144,6 +138,7 @@ class OnboardRunner:
         self.dry_run = dry_run
         self.out = out if out is not None else sys.stdout
         self.sc = scenario or load_scenario(cfg.scenario)
+        cfg.check_scenario(self.sc)
         self.uav = pick_uav(self.sc, role, cfg.uav)
         self.camera_specs = parse_camera_args(list(cameras), self.uav, cfg)
         if not self.camera_specs:
@@ -268,8 +263,7 @@ class OnboardRunner:
             bus = self._bus()
             vehicle = self._vehicle(clock)
             cams = self._cameras(clock, vehicle)
-            fence = (np.array(self.cfg.safety.fence_min_m), np.array(self.cfg.safety.fence_max_m)) \
-                if self.cfg.safety.fence_min_m is not None else arena_fence(self.sc, self.cfg.safety.fence_margin_m)
+            fence = self.cfg.safety.fence(self.sc.arena)
             safe = SafeVehicle(vehicle, self.cfg.safety, *fence, target_position=self._target_position,
                                abort_action=self.cfg.abort_action)
             self.safe, self.vehicle, self.bus, self.cams = safe, vehicle, bus, cams

@@ -12,13 +12,16 @@ the cascade (with the drone detector) is what sorts them out; they are counted a
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import cv2
 import numpy as np
+from pydantic import BaseModel, ConfigDict, ValidationError
 
+from aircatch.config.loader import format_validation_error
+from aircatch.config.models import IntrinsicsConfig, PartSize
+from aircatch.data_files import read_json
 from aircatch.geometry.pinhole import intrinsics_from_fovy
 from aircatch.messages import CameraIntrinsics
 from aircatch.perception.ball_detector import BallDetector
@@ -52,14 +55,27 @@ def _ball_extras(label_file: Path) -> list[tuple[float, float, float]]:
     return out
 
 
-def _meta(root: Path) -> dict:
+class DatasetMeta(BaseModel):
+    """What :func:`evaluate_ball` reads of a folder's ``dataset.json`` (``aircatch dataset render``
+    writes it); its other keys say how the set was made and are not read here."""
+
+    model_config = ConfigDict(extra="ignore", frozen=True, allow_inf_nan=False)
+
+    intrinsics: IntrinsicsConfig | None = None
+    ball_diameter_m: PartSize = DEFAULT_BALL_DIAMETER_M
+
+
+def _meta(root: Path) -> DatasetMeta:
     path = root / "dataset.json"
     if not path.is_file():
-        return {}
+        return DatasetMeta()
+    data = read_json(path, "data set description", DatasetError)
+    if not isinstance(data, dict):
+        raise DatasetError(f"{path}: a data set description must be a JSON object, got {type(data).__name__}")
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except ValueError as e:
-        raise DatasetError(f"{path}: not valid JSON ({e})") from e
+        return DatasetMeta.model_validate(data)
+    except ValidationError as e:
+        raise DatasetError(f"{path}: {format_validation_error(e, '(dataset.json)')}") from None
 
 
 def detection_boxes(dets, width: int, height: int) -> np.ndarray:
@@ -91,9 +107,9 @@ def evaluate_ball(data_dir: str | Path, detector: BallDetector | None = None, *,
     root = Path(data_dir)
     folder = read_yolo_folder(root)
     meta = _meta(root)
-    D = ball_diameter_m or float(meta.get("ball_diameter_m", DEFAULT_BALL_DIAMETER_M))
-    if intrinsics is None and "intrinsics" in meta:
-        intrinsics = CameraIntrinsics(**meta["intrinsics"])
+    D = ball_diameter_m or meta.ball_diameter_m
+    if intrinsics is None and meta.intrinsics is not None:
+        intrinsics = CameraIntrinsics(**meta.intrinsics.model_dump())
     det = detector or BallDetector()
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)

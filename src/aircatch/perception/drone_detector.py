@@ -24,7 +24,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-import json
 import math
 from pathlib import Path
 import time
@@ -32,6 +31,7 @@ import time
 import cv2
 import numpy as np
 
+from aircatch.data_files import read_json
 from aircatch.errors import AircatchError, FrameError
 
 MODEL_DIR = Path(__file__).resolve().parent / "models"
@@ -227,10 +227,9 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float,
 def load_sidecar(model_path: Path) -> dict:
     """Read and check the JSON sidecar next to an ONNX model."""
     path = model_path.with_suffix(".json")
-    try:
-        meta = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as e:
-        raise ModelError(f"cannot read the model sidecar {path}: {e}") from e
+    meta = read_json(path, "the model sidecar", ModelError)
+    if not isinstance(meta, dict):
+        raise ModelError(f"model sidecar {path} is not a JSON object")
     for key in ("input_size", "strides", "score_threshold", "nms_iou_threshold"):
         if key not in meta:
             raise ModelError(f"model sidecar {path} lacks '{key}'")

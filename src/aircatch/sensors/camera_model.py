@@ -47,6 +47,7 @@ from typing import Callable
 import numpy as np
 
 from aircatch.config.models import ObjectKind
+from aircatch.data_files import read_json
 from aircatch.errors import AircatchError
 from aircatch.geometry.occlusion import SphereView
 from aircatch.messages import BallDetection, CameraObservation
@@ -285,10 +286,7 @@ def read_camera_model_file(path: str | Path | None = None) -> dict[str, CameraMo
     """Every parameter set of a file by kind (the packaged fit by default).  A file of a single
     set (the format before kinds) gives it under its own kind, or under "" if it names none."""
     path = Path(path) if path is not None else DEFAULT_PARAMS_PATH
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as e:
-        raise CameraModelError(f"cannot read camera model parameters {path}: {e}") from e
+    data = read_json(path, "camera model parameters", CameraModelError)
     if not isinstance(data, dict):
         raise CameraModelError(f"{path}: not a camera model parameter file (a JSON object)")
     if "kinds" not in data:

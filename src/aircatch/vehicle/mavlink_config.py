@@ -12,15 +12,29 @@ import enum
 from pathlib import Path
 from typing import Annotated
 
-import yaml
 from pydantic import Field, ValidationError, model_validator
 
-from aircatch.config.models import StrictModel, Vec3
+import numpy as np
+
+from aircatch.config.loader import format_validation_error
+from aircatch.config.models import (MAX_ARENA_HEIGHT_M, MAX_DURATION_S, MIN_GUIDANCE_RATE_HZ, Angle, ArenaConfig,
+                                    Float, ImageSide, Int, IntrinsicsConfig, NonNeg, Pos, Scenario, StrictModel, Vec3)
+from aircatch.data_files import read_yaml
 from aircatch.errors import ScenarioError
 
-Pos = Annotated[float, Field(gt=0)]
-NonNeg = Annotated[float, Field(ge=0)]
-Pwm = Annotated[int, Field(ge=500, le=2500)]
+Pwm = Annotated[Int, Field(ge=500, le=2500)]
+# ArduCopter's fastest main loop (SCHED_LOOP_RATE 400 Hz): it sends no stream and reads no
+# set-point faster.
+MAX_MAVLINK_RATE_HZ = 400.0
+MavlinkRate = Annotated[Float, Field(gt=0, le=MAX_MAVLINK_RATE_HZ)]
+# The fastest serial links an autopilot is wired to (an FTDI FT232H bridge: 12 Mbaud).
+MAX_BAUD = 12_000_000
+# The onboard loop (Hz): at most a millisecond a tick, faster is a busy wait that starves the
+# camera and MAVLink threads; at least the scenario's guidance rate (checked against it).
+MAX_LOOP_RATE_HZ = 1000.0
+# Mission clock over wall clock: below a tenth a bench test of a two-minute mission takes twenty
+# minutes, above a hundred the 50 Hz loop has 0.2 ms of wall time a tick.
+MIN_TIME_SCALE, MAX_TIME_SCALE = 0.1, 100.0
 
 
 class MavlinkConfig(StrictModel):
@@ -33,27 +47,28 @@ class MavlinkConfig(StrictModel):
     """
 
     url: str = "udpout:127.0.0.1:14550"
-    baud: Annotated[int, Field(gt=0)] = 921600
+    baud: Annotated[Int, Field(gt=0, le=MAX_BAUD)] = 921600
     # Our own ids on the link: a companion computer (MAV_COMP_ID_ONBOARD_COMPUTER = 191).  The
     # system id must differ from the autopilot's; set the autopilot's MAV_GCS_SYSID to it if its
     # GCS failsafe should watch this computer's heartbeat.
-    source_system: Annotated[int, Field(ge=1, le=255)] = 245
-    source_component: Annotated[int, Field(ge=0, le=255)] = 191
+    source_system: Annotated[Int, Field(ge=1, le=255)] = 245
+    source_component: Annotated[Int, Field(ge=0, le=255)] = 191
     # The autopilot to talk to; None takes the first autopilot heartbeat heard.
-    target_system: Annotated[int, Field(ge=1, le=255)] | None = None
-    target_component: Annotated[int, Field(ge=0, le=255)] = 1
+    target_system: Annotated[Int, Field(ge=1, le=255)] | None = None
+    target_component: Annotated[Int, Field(ge=0, le=255)] = 1
     heartbeat_timeout_s: Pos = 10.0
     # A COMMAND_LONG is re-sent this often (with confirmation + 1) until acknowledged.
     command_timeout_s: Pos = 1.5
-    command_retries: Annotated[int, Field(ge=0, le=10)] = 3
+    command_retries: Annotated[Int, Field(ge=0, le=10)] = 3
     # Telemetry requested with MAV_CMD_SET_MESSAGE_INTERVAL (Hz).  ArduPilot's SRx_* defaults
     # are far slower (1-4 Hz) than the guidance needs; the camera poses are interpolated in the
     # position and attitude streams at each frame's time, so those run at 50 Hz.
-    message_rates_hz: dict[str, Pos] = Field(default_factory=lambda: {
+    message_rates_hz: dict[str, MavlinkRate] = Field(default_factory=lambda: {
         "LOCAL_POSITION_NED": 50.0, "ATTITUDE": 50.0, "DISTANCE_SENSOR": 20.0,
         "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "GLOBAL_POSITION_INT": 5.0})
-    # Velocity set-points are re-sent at this rate while fresh (the guidance rate).
-    stream_rate_hz: Pos = 20.0
+    # Velocity set-points are re-sent at this rate while fresh (the guidance rate), at least as
+    # often as the guidance must command.
+    stream_rate_hz: Annotated[Float, Field(ge=MIN_GUIDANCE_RATE_HZ, le=MAX_MAVLINK_RATE_HZ)] = 20.0
     # No new velocity command from the onboard stack for this long: send a zero-velocity stop
     # (ArduPilot itself only stops after 3 s, its GUIDED set-point time-out).
     watchdog_timeout_s: Pos = 0.5
@@ -64,7 +79,7 @@ class MavlinkConfig(StrictModel):
     # default, some 4 m at 1.3 m/s); at 1 s the vehicle stops within 1.5 s of the last command,
     # and twenty commands at the 20 Hz guidance rate may be lost first.  Add e.g. FS_GCS_ENABLE
     # here for the GCS failsafe on the companion's heartbeat (docs/flying.md).
-    autopilot_params: dict[str, float] = Field(default_factory=lambda: {"GUID_TIMEOUT": 1.0})
+    autopilot_params: dict[str, Float] = Field(default_factory=lambda: {"GUID_TIMEOUT": 1.0})
     # The take-off is over when the altitude is within this of the target (m).
     takeoff_tolerance_m: Pos = 0.2
     # Telemetry older than this counts as lost (lidar, position) (s).
@@ -79,7 +94,7 @@ class ArmServoConfig(StrictModel):
     """The manipulator's rack driven by a servo output with MAV_CMD_DO_SET_SERVO.  The output's
     SERVOn_FUNCTION must be 0 (Disabled) or 1 (RCPassThru) for ArduPilot to accept the command."""
 
-    channel: Annotated[int, Field(ge=1, le=32)] = 9
+    channel: Annotated[Int, Field(ge=1, le=32)] = 9
     pwm_retracted: Pwm = 1100
     pwm_extended: Pwm = 1900
     # Arm stroke (m) that pwm_extended gives; None: the scenario's manipulator.stroke_m.
@@ -108,11 +123,11 @@ class GrabSource(str, enum.Enum):
 class GrabSwitchConfig(StrictModel):
     source: GrabSource = GrabSource.BUTTON
     # BTN_PINn index (1-4) for ``button``.
-    button: Annotated[int, Field(ge=1, le=8)] = 1
+    button: Annotated[Int, Field(ge=1, le=8)] = 1
     # The switch pulls the pin low when closed (ArduPilot enables the pull-up): invert.
     invert: bool = False
     name: Annotated[str, Field(min_length=1, max_length=10)] = "GRAB"
-    rc_channel: Annotated[int, Field(ge=1, le=18)] = 8
+    rc_channel: Annotated[Int, Field(ge=1, le=18)] = 8
     rc_threshold_pwm: Pwm = 1700
     # Streaming sources (named_value, rc_channel) older than this read as open (s).  BUTTON_CHANGE
     # is only sent after a change, so the button keeps its last state.
@@ -129,7 +144,7 @@ class SafetyConfig(StrictModel):
     # Time ahead (s) at which the predicted position must stay in the fence.
     fence_lookahead_s: Pos = 1.0
     min_altitude_m: NonNeg = 1.5
-    max_altitude_m: Pos = 18.0
+    max_altitude_m: Annotated[Float, Field(gt=0, le=MAX_ARENA_HEIGHT_M)] = 18.0
     max_speed_xy_mps: Pos = 5.0
     max_speed_z_mps: Pos = 2.0
     max_yaw_rate_deg_s: Pos = 60.0
@@ -155,6 +170,29 @@ class SafetyConfig(StrictModel):
         if self.fence_min_m is not None and any(a >= b for a, b in zip(self.fence_min_m, self.fence_max_m)):
             raise ValueError(f"fence_min_m {self.fence_min_m} must be below fence_max_m {self.fence_max_m}")
         return self
+
+    def fence(self, arena: ArenaConfig) -> tuple[np.ndarray, np.ndarray]:
+        """The geofence box (m, world ENU): ``fence_min_m``/``fence_max_m``, or the arena less
+        ``fence_margin_m``.
+
+        Raises
+        ------
+        ScenarioError
+            If no room is left in it within the altitude band (min_altitude_m to max_altitude_m).
+        """
+        if self.fence_min_m is not None:
+            lo, hi = np.array(self.fence_min_m, float), np.array(self.fence_max_m, float)
+            what = f"safety.fence_min_m {self.fence_min_m} and fence_max_m {self.fence_max_m}"
+        else:
+            m = self.fence_margin_m
+            lo = np.array([-arena.size_x / 2 + m, -arena.size_y / 2 + m, 0.0])
+            hi = np.array([arena.size_x / 2 - m, arena.size_y / 2 - m, arena.height - m])
+            what = (f"safety.fence_margin_m ({m}) in the {arena.size_x} x {arena.size_y} x {arena.height} m "
+                    "arena")
+        if np.any(lo[:2] >= hi[:2]) or max(lo[2], self.min_altitude_m) >= min(hi[2], self.max_altitude_m):
+            raise ScenarioError(f"the geofence of {what} leaves no room to fly between safety.min_altitude_m "
+                                f"({self.min_altitude_m}) and max_altitude_m ({self.max_altitude_m})")
+        return lo, hi
 
 
 class NetCommsConfig(StrictModel):
@@ -193,17 +231,17 @@ class NetCommsConfig(StrictModel):
         return self.key.encode()
 
 
-class CalibrationConfig(StrictModel):
+class CalibrationConfig(IntrinsicsConfig):
     """A real camera's intrinsics (px) and OpenCV distortion (k1, k2, p1, p2, k3).  Default: the
     Logitech C920 at 640x480 (DESIGN.md, a published calibration)."""
 
-    width: Annotated[int, Field(gt=0)] = 640
-    height: Annotated[int, Field(gt=0)] = 480
+    width: ImageSide = 640
+    height: ImageSide = 480
     fx: Pos = 622.0
     fy: Pos = 622.0
-    cx: float = 319.8
-    cy: float = 241.3
-    distortion: tuple[float, float, float, float, float] = (0.121, -0.262, 0.0, 0.0, 0.103)
+    cx: Float = 319.8
+    cy: Float = 241.3
+    distortion: tuple[Float, Float, Float, Float, Float] = (0.121, -0.262, 0.0, 0.0, 0.103)
 
 
 class CameraSourceConfig(StrictModel):
@@ -214,14 +252,14 @@ class CameraSourceConfig(StrictModel):
     calibration: CalibrationConfig | None = None
     # Exposure to delivery (s): the frame's pose is the vehicle's state this long before it
     # arrived (a C920 over USB: about 60 ms).  The simulator's feed carries its own time stamps.
-    latency_s: NonNeg = 0.06
+    latency_s: Annotated[Float, Field(ge=0, le=1.0)] = 0.06
 
 
 class DryRunConfig(StrictModel):
     """Pose of the stationary dry-run vehicle (world frame, m and deg)."""
 
     position_m: Vec3 | None = None
-    yaw_deg: float = 0.0
+    yaw_deg: Angle = 0.0
 
 
 class FlyConfig(StrictModel):
@@ -239,11 +277,11 @@ class FlyConfig(StrictModel):
     cameras: dict[str, CameraSourceConfig] = Field(default_factory=dict)
     # The loop that polls the cameras and runs the agent (Hz); guidance runs at the scenario's
     # guidance_rate_hz inside it.
-    loop_rate_hz: Pos = 50.0
+    loop_rate_hz: Annotated[Float, Field(ge=MIN_GUIDANCE_RATE_HZ, le=MAX_LOOP_RATE_HZ)] = 50.0
     # Give up after this long (s); None: the scenario's duration plus a minute.
-    max_duration_s: Pos | None = None
+    max_duration_s: Annotated[Float, Field(gt=0, le=MAX_DURATION_S)] | None = None
     # Mission clock = wall clock x time_scale; set it to the sitl's --speedup.
-    time_scale: Pos = 1.0
+    time_scale: Annotated[Float, Field(ge=MIN_TIME_SCALE, le=MAX_TIME_SCALE)] = 1.0
     # Before the agent starts, every camera must deliver a frame within this (s, wall clock).
     preflight_timeout_s: Pos = 20.0
     # Use the drone detector as the ball detector's second stage.
@@ -255,23 +293,30 @@ class FlyConfig(StrictModel):
     abort_action: Annotated[str, Field(pattern="^(land|rtl)$")] = "land"
     dry_run: DryRunConfig = DryRunConfig()
 
+    def check_scenario(self, sc: Scenario) -> None:
+        """What this config asks of the scenario it flies: the loop must run its guidance and the
+        geofence must leave room in its arena.
+
+        Raises
+        ------
+        ScenarioError
+            Naming the field that does not fit.
+        """
+        if self.loop_rate_hz < sc.sim.guidance_rate_hz:
+            raise ScenarioError(f"loop_rate_hz ({self.loop_rate_hz}) is below the scenario's sim.guidance_rate_hz "
+                                f"({sc.sim.guidance_rate_hz}), which runs inside the loop")
+        self.safety.fence(sc.arena)
+
 
 def load_fly_config(path: str | Path | None) -> FlyConfig:
     """Load and validate a fly config file (YAML); None gives the defaults."""
     if path is None:
         return FlyConfig()
     p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text()) or {}
-    except OSError as e:
-        raise ScenarioError(f"cannot read fly config {p}: {e}") from None
-    except yaml.YAMLError as e:
-        raise ScenarioError(f"{p}: not valid YAML: {e}") from None
+    data = read_yaml(p, "fly config", ScenarioError) or {}
     if not isinstance(data, dict):
         raise ScenarioError(f"{p}: a fly config must be a mapping of keys")
     try:
         return FlyConfig.model_validate(data)
     except ValidationError as e:
-        msgs = "; ".join(f"field {'.'.join(str(x) for x in err['loc']) or '(config)'}: {err['msg']}"
-                         for err in e.errors())
-        raise ScenarioError(f"{p}: {msgs}") from None
+        raise ScenarioError(f"{p}: {format_validation_error(e, '(config)')}") from None
