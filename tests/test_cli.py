@@ -26,6 +26,33 @@ def test_validate_good_and_bad_files(tmp_path, capsys):
     assert len(err) == 1 and "uavs.0.airframe.mass_kg" in err[0]
 
 
+@pytest.mark.parametrize("content, says", [
+    (b"name: b\nsim: {duration_s: .inf}\nuavs: [{name: a}]\n", "sim.duration_s"),
+    (b"name: b\nsim: {duration_s: true}\nuavs: [{name: a}]\n", "sim.duration_s"),
+    (b"name: b\nwind: {mean_speed_mps: .nan}\nuavs: [{name: a}]\n", "wind.mean_speed_mps"),
+    (b"name: b\nsim: {physics_rate_hz: 1.0e+9}\nuavs: [{name: a}]\n", "sim.physics_rate_hz"),
+    (b"name: ../../../x\nuavs: [{name: a}]\n", "field name"),
+    (b"name: \xff\xfe\nuavs: [{name: a}]\n", "not UTF-8"),
+    (b"name: " + b"[" * 3000 + b"]" * 3000 + b"\n", "nested deeper than"),
+])
+def test_validate_refuses_hostile_files_in_one_line(tmp_path, capsys, content, says):
+    f = tmp_path / "bad.yaml"
+    f.write_bytes(content)
+    assert main(["validate", str(f)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0]
+
+
+def test_default_run_folders_stay_in_runs():
+    from aircatch.errors import AircatchError
+    from aircatch.experiments.run_outputs import RUNS_DIR, run_folder
+
+    assert run_folder("static-seed2-model") == RUNS_DIR / "static-seed2-model"
+    for label in ("../../../x-seed0-model", "a/b", "..", "/etc/x"):
+        with pytest.raises(AircatchError, match="one folder inside"):
+            run_folder(label)
+
+
 @pytest.mark.slow
 def test_world_command_writes_video_plot_and_summary(tmp_path, capsys):
     out = tmp_path / "run"

@@ -100,6 +100,29 @@ def test_fly_config_errors_name_the_field(tmp_path):
         load_fly_config(p)
 
 
+@pytest.mark.parametrize("content, says", [
+    (b"loop_rate_hz: .inf\n", "field loop_rate_hz"),
+    (b"loop_rate_hz: true\n", "field loop_rate_hz"),
+    (b"time_scale: 1.0e-9\n", "field time_scale"),
+    (b"mavlink: {message_rates_hz: {ATTITUDE: 1.0e+9}}\n", "field mavlink.message_rates_hz.ATTITUDE"),
+    (b"cameras: {grabber_body: {calibration: {fx: .inf}}}\n", "field cameras.grabber_body.calibration.fx"),
+    (b"cameras: {grabber_body: {calibration: {fx: 1.0e+9}}}\n", "fx (1000000000.0 px) gives a field of view"),
+    (b"cameras: {grabber_body: {calibration: {cx: -5}}}\n", "principal point"),
+    (b"safety: {fence_margin_m: .inf}\n", "field safety.fence_margin_m"),
+    # Finite, but leaving no arena to fly in: the scenario's is 100 m x 60 m x 20 m.
+    (b"safety: {fence_margin_m: 40}\n", "safety.fence_margin_m (40.0)"),
+    (b"loop_rate_hz: 10\n", "loop_rate_hz (10.0) is below the scenario's sim.guidance_rate_hz"),
+    (b"safety: {\xff: 1}\n", "not UTF-8"),
+    (b"safety: " + b"[" * 3000 + b"]" * 3000 + b"\n", "nested deeper than"),
+])
+def test_fly_refuses_a_hostile_config_in_one_line(tmp_path, capsys, content, says):
+    p = tmp_path / "fly.yaml"
+    p.write_bytes(content)
+    rc = main(["fly", "--role", "grabber", "--dry-run", "--camera", str(tmp_path / "none.mp4"), "--config", str(p)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and says in err[0], err
+
+
 def test_the_runner_flies_the_scenarios_prior_as_the_simulation_does(make_scenario, tmp_path):
     from aircatch.mission.comms import MessageBus
     from aircatch.onboard.runner import OnboardRunner

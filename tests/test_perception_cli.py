@@ -103,3 +103,26 @@ def test_bench_perception_reports_both_detectors(capsys):
     assert r["ball"]["n_frames"] == 30 and r["ball"]["fps"] > 0
     assert r["drone"]["fps"] > 0 and r["drone"]["threads"] == 1
     assert np.isfinite(r["ball"]["centre_error_px_median"])
+
+
+@pytest.mark.parametrize("meta, says", [
+    ([1, 2], "must be a JSON object"),
+    ({"intrinsics": {"width": 640, "height": 480, "fx": 605.0, "fy": 605.0, "cx": 320.0, "cy": 240.0,
+                     "skew": 0.0}}, "field intrinsics.skew"),
+    ({"intrinsics": {"width": 640, "height": 480, "fx": 605.0, "fy": 605.0, "cx": 320.0}}, "field intrinsics.cy"),
+    ({"ball_diameter_m": "0.18"}, "field ball_diameter_m"),
+    ({"ball_diameter_m": 0}, "field ball_diameter_m"),
+    ({"ball_diameter_m": float("nan")}, "field ball_diameter_m"),
+    ("[" * 3000 + "]" * 3000, "nested deeper than"),
+])
+def test_eval_ball_refuses_a_broken_dataset_json_naming_the_field(tmp_path, capsys, meta, says):
+    import cv2
+
+    (tmp_path / "images").mkdir()
+    (tmp_path / "labels").mkdir()
+    cv2.imwrite(str(tmp_path / "images" / "000000.png"), np.zeros((48, 64, 3), np.uint8))
+    (tmp_path / "labels" / "000000.txt").write_text("")
+    (tmp_path / "dataset.json").write_text(meta if isinstance(meta, str) else json.dumps(meta))
+    assert main(["eval", "ball", "--data", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0], err

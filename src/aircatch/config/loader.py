@@ -42,8 +42,13 @@ def scenario_path(name_or_path: str | Path) -> Path:
 def format_validation_error(err: ValidationError, whole: str = "(scenario)") -> str:
     """Every error of a validation on one line, each naming its field (``whole`` where an error
     is about the file as a whole, a cross-field check)."""
+    errors = err.errors()
     lines = []
-    for e in err.errors():
+    for e in errors:
+        # A list whose items failed also reports itself too short (pydantic counts the valid
+        # ones): the items' errors say it.
+        if e["type"] == "too_short" and any(o["loc"][:len(e["loc"])] == e["loc"] and o is not e for o in errors):
+            continue
         loc = ".".join(str(x) for x in e["loc"]) or whole
         lines.append(f"field {loc}: {e['msg']}")
     return "; ".join(lines)

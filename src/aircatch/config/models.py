@@ -53,6 +53,7 @@ def _ordered(r: tuple[float, float]) -> tuple[float, float]:
 # A range [low, high] of a drawn condition; a trial draws uniformly within it.
 Range = Annotated[tuple[Float, Float], AfterValidator(_ordered)]
 NonNegRange = Annotated[tuple[NonNeg, NonNeg], AfterValidator(_ordered)]
+AngleRange = Annotated[tuple[Angle, Angle], AfterValidator(_ordered)]
 
 
 class StrictModel(BaseModel):
@@ -73,8 +74,8 @@ class Role(str, enum.Enum):
 # is resolved better and a two-minute run of three UAVs takes hours.
 MIN_PHYSICS_RATE_HZ, MAX_PHYSICS_RATE_HZ = 200.0, 5000.0
 # Control: ArduCopter's main loop runs at 50 to 400 Hz (SCHED_LOOP_RATE); the simulated
-# autopilot's attitude and rate loops are tuned at 100 Hz and need no less than 50.  Its upper
-# bound is the physics rate, which it divides.
+# autopilot is tuned at 100 Hz and flown at 50 in the tests.  Its upper bound is the physics
+# rate, which it divides.
 MIN_CONTROL_RATE_HZ = 50.0
 # Air (wind, drag, geofence, grab switch): the switch must read closed for grab_confirm_s (0.3 s)
 # to count, three readings at 10 Hz.
@@ -139,26 +140,32 @@ class ArenaConfig(StrictModel):
     height: Annotated[Float, Field(gt=0, le=MAX_ARENA_HEIGHT_M)] = 20.0
 
 
+# Strongest wind, gust or turbulence level (m/s): MIL-F-8785C's severe turbulence has a W20 of
+# 75 kt (39 m/s); no multirotor flies in more.
+MAX_WIND_MPS = 40.0
+WindSpeed = Annotated[Float, Field(ge=0, le=MAX_WIND_MPS)]
+
+
 class TurbulenceConfig(StrictModel):
     """Dryden turbulence, MIL-F-8785C low-altitude form (h < 1000 ft)."""
 
     enabled: bool = True
     # Wind speed at 20 ft (m/s): 15 kt is "light" in MIL-F-8785C; 3.0 m/s mean wind suits a
     # lower value, so the default is the light level scaled to the mean wind at 20 ft.
-    w20_mps: NonNeg = 3.0
+    w20_mps: WindSpeed = 3.0
 
 
 class GustConfig(StrictModel):
     """Discrete "1 - cosine" gusts (MIL-F-8785C) arriving as a Poisson process."""
 
     enabled: bool = True
-    amplitude_mps: NonNeg = 1.5
+    amplitude_mps: WindSpeed = 1.5
     duration_s: Pos = 2.0
     mean_interval_s: Pos = 15.0
 
 
 class WindConfig(StrictModel):
-    mean_speed_mps: NonNeg = 3.0
+    mean_speed_mps: WindSpeed = 3.0
     # Direction the wind blows towards, ENU azimuth from world x, counter-clockwise.
     direction_deg: Angle = 0.0
     turbulence: TurbulenceConfig = TurbulenceConfig()
@@ -167,9 +174,21 @@ class WindConfig(StrictModel):
 
 # Bounds of a multirotor: the open category's 25 kg (EU 2019/947), and 3 m for any dimension of
 # it or of what it carries (an agricultural DJI Agras T40 spans 2.8 m, propellers included).
+# Below, a millimetre, a gram and the inertia of a 27 g Crazyflie (1.4e-5 kg m^2) over ten:
+# nothing smaller is part of a drone, and MuJoCo refuses a body whose mass or inertia is tiny.
 MAX_AIRFRAME_MASS_KG = 25.0
-MAX_PART_SIZE_M = 3.0
-PartSize = Annotated[Float, Field(gt=0, le=MAX_PART_SIZE_M)]
+MIN_PART_SIZE_M, MAX_PART_SIZE_M = 1e-3, 3.0
+MIN_PART_MASS_KG = 1e-3
+MIN_INERTIA_KGM2 = 1e-6
+# Racing quadrotors reach a thrust-to-weight of 10-15, and 50 m/s.
+MAX_THRUST_TO_WEIGHT = 15.0
+MAX_AIRFRAME_SPEED_MPS = 50.0
+# Quadratic drag 0.5 rho Cd A (N s^2/m^2) of a 3 m square plate face on (Cd 1.2): 6.6.
+MAX_DRAG_COEFFICIENT = 10.0
+Drag = Annotated[Float, Field(ge=0, le=MAX_DRAG_COEFFICIENT)]
+PartSize = Annotated[Float, Field(ge=MIN_PART_SIZE_M, le=MAX_PART_SIZE_M)]
+PartMass = Annotated[Float, Field(ge=MIN_PART_MASS_KG)]
+Inertia = Annotated[Float, Field(ge=MIN_INERTIA_KGM2)]
 # A camera or the arm's root, from the body's centre (m, each axis): on the airframe.
 MountOffset = Annotated[Float, Field(ge=-MAX_PART_SIZE_M, le=MAX_PART_SIZE_M)]
 
@@ -178,20 +197,20 @@ class AirframeConfig(StrictModel):
     """A quadrotor in X configuration.  Defaults: IRIS (PX4 Gazebo model) scaled to the grabber's
     2.2 kg with its arm and a thrust-to-weight of about 2.5 (DESIGN.md, reference parameters)."""
 
-    mass_kg: Annotated[Float, Field(gt=0, le=MAX_AIRFRAME_MASS_KG)] = 2.2
+    mass_kg: Annotated[Float, Field(ge=MIN_PART_MASS_KG, le=MAX_AIRFRAME_MASS_KG)] = 2.2
     # Principal moments (kg m^2); a rigid body's obey the triangle inequality (checked below).
-    inertia_kgm2: tuple[Pos, Pos, Pos] = (0.0427, 0.0427, 0.081)
+    inertia_kgm2: tuple[Inertia, Inertia, Inertia] = (0.0427, 0.0427, 0.081)
     arm_length_m: PartSize = 0.25
     prop_radius_m: PartSize = 0.128
     body_size_m: tuple[PartSize, PartSize, PartSize] = (0.47, 0.47, 0.11)
-    thrust_to_weight: Annotated[Float, Field(gt=1.0)] = 2.5
+    thrust_to_weight: Annotated[Float, Field(gt=1.0, le=MAX_THRUST_TO_WEIGHT)] = 2.5
     motor_time_constant_s: Pos = 0.02
     # Rotor yaw moment per newton of thrust (m), IRIS "momentConstant".
     moment_constant_m: Pos = 0.06
     # Quadratic body drag 0.5 rho Cd A, per axis of the body frame (N s^2 / m^2).
-    drag_coefficient: tuple[NonNeg, NonNeg, NonNeg] = (0.035, 0.035, 0.07)
+    drag_coefficient: tuple[Drag, Drag, Drag] = (0.035, 0.035, 0.07)
     # Fastest horizontal speed the airframe can physically fly (m/s).
-    max_speed_mps: Pos = 16.0
+    max_speed_mps: Annotated[Float, Field(gt=0, le=MAX_AIRFRAME_SPEED_MPS)] = 16.0
     color_rgba: tuple[Unit, Unit, Unit, Unit] = (0.2, 0.2, 0.25, 1.0)
 
     @model_validator(mode="after")
@@ -522,7 +541,8 @@ class ManipulatorConfig(StrictModel):
     basket_depth_m: PartSize = 0.3
     # Axis of the basket pitched down towards its base so a caught ball rolls in, not out.
     basket_tilt_deg: Annotated[Float, Field(ge=0, le=45)] = 12.0
-    mass_kg: Pos = 0.3
+    # Part of the airframe's mass_kg (checked with the UAV).
+    mass_kg: PartMass = 0.3
     # The proximity switches in the base close when the ball's surface is this close to the base.
     switch_gap_m: Pos = 0.03
 
@@ -706,6 +726,9 @@ class UavConfig(StrictModel):
                 f"airframe's limit airframe.max_speed_mps ({self.airframe.max_speed_mps})")
         if self.role == Role.GRABBER and self.manipulator is None:
             raise ValueError("a grabber needs a manipulator")
+        if self.manipulator is not None and self.manipulator.mass_kg >= self.airframe.mass_kg:
+            raise ValueError(f"manipulator.mass_kg ({self.manipulator.mass_kg}) must be below airframe.mass_kg "
+                             f"({self.airframe.mass_kg}), which includes it")
         names = [c.name for c in self.cameras]
         if len(set(names)) != len(names):
             raise ValueError(f"camera names repeat: {names}")
@@ -786,19 +809,24 @@ class Figure8Pattern(StrictModel):
 Pattern = Annotated[HoverPattern | LinePattern | Figure8Pattern, Field(discriminator="type")]
 
 
+# Largest drag coefficient: a flat plate face on has 1.2, a cup open to the flow 1.4; no shape 2.
+MAX_DRAG_CD = 2.0
+DragCd = Annotated[Float, Field(ge=0, le=MAX_DRAG_CD)]
+
+
 class RodBallConfig(StrictModel):
     """The 1.5 m rod on a 2-DoF joint under the target and the 18 cm red ball at its end."""
 
     rod_length_m: Pos = 1.5
     rod_radius_m: PartSize = 0.006
-    rod_mass_kg: Pos = 0.05
+    rod_mass_kg: PartMass = 0.05
     ball_diameter_m: PartSize = 0.18
     # A light foam ball, as used in MBZIRC 2020 Challenge 1.
-    ball_mass_kg: Pos = 0.06
+    ball_mass_kg: PartMass = 0.06
     # The ball comes off when the force in its attachment exceeds this (N).
     detach_force_n: Pos = 3.0
-    ball_drag_cd: NonNeg = 0.47
-    rod_drag_cd: NonNeg = 1.1
+    ball_drag_cd: DragCd = 0.47
+    rod_drag_cd: DragCd = 1.1
     # Damping in the 2-DoF joint (N m s / rad): friction in the pivot.
     joint_damping: NonNeg = 0.002
     # Swing of the rod at the start (deg about the target's x and y axes).
@@ -873,7 +901,7 @@ class TargetRanges(StrictModel):
     center_y_m: Range | None = None
     # Height of the pattern's centre: the target drone's, the ball hangs a rod's length below.
     altitude_m: NonNegRange | None = None
-    heading_deg: Range | None = None
+    heading_deg: AngleRange | None = None
     speed_mps: NonNegRange | None = None
     # Fraction of the pattern's period at t = 0.
     phase: Annotated[tuple[Phase, Phase], AfterValidator(_ordered)] | None = None
@@ -886,8 +914,8 @@ class StartRanges(StrictModel):
     bearing from it, with a yaw; each UAV draws its own."""
 
     distance_m: NonNegRange | None = None
-    bearing_deg: Range = (-180.0, 180.0)
-    yaw_deg: Range | None = None
+    bearing_deg: AngleRange = (-180.0, 180.0)
+    yaw_deg: AngleRange | None = None
     # Closest two take-off spots may be (m): two quadrotors side by side on the ground would
     # start inside the referee's separation.
     min_spacing_m: Pos = 4.0
@@ -899,8 +927,8 @@ class WindRanges(StrictModel):
     """The mean wind, drawn per trial.  Turbulence follows the drawn speed (W20 = the mean
     speed, as the scenario defaults do)."""
 
-    speed_mps: NonNegRange | None = None
-    direction_deg: Range | None = None
+    speed_mps: Annotated[tuple[WindSpeed, WindSpeed], AfterValidator(_ordered)] | None = None
+    direction_deg: AngleRange | None = None
 
 
 class RandomizeConfig(StrictModel):
@@ -961,7 +989,8 @@ class Scenario(StrictModel):
         if top > self.arena.height:
             raise ValueError(f"target.pattern.center_m altitude {top} m is above arena.height")
         for u in self.uavs:
-            if abs(u.start_m[0]) > self.arena.size_x / 2 or abs(u.start_m[1]) > self.arena.size_y / 2:
+            if abs(u.start_m[0]) > self.arena.size_x / 2 or abs(u.start_m[1]) > self.arena.size_y / 2 \
+                    or not 0.0 <= u.start_m[2] <= self.arena.height:
                 raise ValueError(f"uavs.{u.name}.start_m {u.start_m} is outside the arena")
             sep = u.separation
             if sep.enabled and sep.guard_distance_m <= self.referee.min_separation_m:
