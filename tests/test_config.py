@@ -109,7 +109,8 @@ TRACKER = {"name": "t", "role": "tracker", "cameras": [{"name": "tcam"}]}
     ({"uavs": [{"name": "a", "tracker": {"search_lane_m": 1e-9}}]}, "uavs.0.tracker.search_lane_m"),
     ({"uavs": [{"name": "a", "airframe": {"drag_coefficient": [0.035, 0.035, 7e10]}}]},
      "uavs.0.airframe.drag_coefficient.2"),
-    ({"uavs": [{"name": "a", "start_m": [0.0, 0.0, 1e12]}]}, "uavs.a.start_m"),
+    ({"uavs": [{"name": "a", "start_m": [0.0, 0.0, 1e12]}]}, "uavs.0.start_m.2"),
+    ({"uavs": [{"name": "a", "start_m": [0.0, 0.0, 150.0]}]}, "uavs.a.start_m"),
     ({"seed": 10**400}, "seed"),
     # Names that would not be one folder's.
     ({"name": "../../../x"}, "name"),
@@ -126,10 +127,10 @@ TRACKER = {"name": "t", "role": "tracker", "cameras": [{"name": "tcam"}]}
      "uavs.t.tracker.report_rate_hz"),
     ({"uavs": [{"name": "a", "separation": {"broadcast_rate_hz": 0.1}}, {"name": "b", "start_m": [5.0, 0.0, 0.0]}]},
      "uavs.a.separation.broadcast_rate_hz"),
-    ({"target": {"pattern": {"type": "hover", "center_m": [1e6, 0.0, 8.0]}}}, "target.pattern.center_m x"),
+    ({"target": {"pattern": {"type": "hover", "center_m": [100.0, 0.0, 8.0]}}}, "target.pattern.center_m x"),
     ({"target": {"pattern": {"type": "line", "center_m": [45.0, 0.0, 8.0], "length_m": 20.0}}},
      "target.pattern.center_m x"),
-    ({"objects": [{"name": "box", "kind": "decoy_box", "position_m": [0.0, 1e300, 0.5]}]}, "objects.box.position_m"),
+    ({"objects": [{"name": "box", "kind": "decoy_box", "position_m": [0.0, 1e300, 0.5]}]}, "objects.0.position_m.1"),
 ])
 def test_implausible_scenario_is_rejected_naming_the_field(patch, field):
     message = _error({**GOOD, **patch})

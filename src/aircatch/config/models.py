@@ -19,7 +19,17 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, Strict, model
 # (``duration_s: true`` ran for one second), and "3" for 3.  An int is still accepted as a float.
 Float = Annotated[float, Strict()]
 Int = Annotated[int, Strict()]
-Vec3 = tuple[Float, Float, Float]
+# Bounds of the arena (m).  Its sides: the tracker's search lanes keep 5 m inside the fence on
+# each side (mission/tracker.py, lawnmower), so a 10 m arena leaves them one lane; the renderer's
+# far plane is 500 m (world/mjcf.py), so a 300 m square's diagonal (424 m) stays in view.  Its
+# height: drones in the open category fly below 120 m (EU 2019/947; the FAA's part 107: 400 ft).
+MIN_ARENA_SIDE_M, MAX_ARENA_SIDE_M = 10.0, 300.0
+MAX_ARENA_HEIGHT_M = 120.0
+ArenaSide = Annotated[Float, Field(ge=MIN_ARENA_SIDE_M, le=MAX_ARENA_SIDE_M)]
+# A point of the world (m): no further out on any axis than the largest arena's side, so that
+# wherever a pattern or a decoy is drawn around an arena's points, it is still one.
+Coordinate = Annotated[Float, Field(ge=-MAX_ARENA_SIDE_M, le=MAX_ARENA_SIDE_M)]
+Vec3 = tuple[Coordinate, Coordinate, Coordinate]
 Pos = Annotated[Float, Field(gt=0)]
 NonNeg = Annotated[Float, Field(ge=0)]
 # A calibration error (deg): beyond 10 degrees a mount is not calibrated at all.
@@ -120,15 +130,6 @@ class SimConfig(StrictModel):
             raise ValueError(f"camera_rate_hz ({self.camera_rate_hz}) must not exceed control_rate_hz "
                              f"({self.control_rate_hz}): frames are taken at control ticks")
         return self
-
-
-# Bounds of the arena (m).  Its sides: the tracker's search lanes keep 5 m inside the fence on
-# each side (mission/tracker.py, lawnmower), so a 10 m arena leaves them one lane; the renderer's
-# far plane is 500 m (world/mjcf.py), so a 300 m square's diagonal (424 m) stays in view.  Its
-# height: drones in the open category fly below 120 m (EU 2019/947; the FAA's part 107: 400 ft).
-MIN_ARENA_SIDE_M, MAX_ARENA_SIDE_M = 10.0, 300.0
-MAX_ARENA_HEIGHT_M = 120.0
-ArenaSide = Annotated[Float, Field(ge=MIN_ARENA_SIDE_M, le=MAX_ARENA_SIDE_M)]
 
 
 class ArenaConfig(StrictModel):
@@ -1009,17 +1010,9 @@ class Scenario(StrictModel):
         else:
             self._check_target_in_arena(None)
         self._check_tracker_above_target()
-        self._check_objects_in_arena()
         self._check_motors_resolved()
         self._check_message_rates()
         return self
-
-    def _check_objects_in_arena(self) -> None:
-        ar = self.arena
-        for o in self.objects:
-            x, y, z = o.position_m
-            if abs(x) > ar.size_x / 2 or abs(y) > ar.size_y / 2 or not 0.0 <= z <= ar.height:
-                raise ValueError(f"objects.{o.name}.position_m {o.position_m} is outside the arena")
 
     def _check_motors_resolved(self) -> None:
         """Each motor's lag spans a few physics steps: MuJoCo's Euler step of a first-order lag
