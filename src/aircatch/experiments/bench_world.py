@@ -15,16 +15,18 @@ import time
 import numpy as np
 
 from aircatch.config import load_scenario
-from aircatch.config.models import Scenario
+from aircatch.config.models import Role, Scenario
 from aircatch.experiments.simulation import Simulation
 from aircatch.messages import BodyVelocityCommand
 
 
 def bench_scenario() -> Scenario:
-    """The collaborative scenario with a second tracker: three UAVs, three cameras."""
+    """The collaborative scenario with a third UAV, the tracker's airframe without a camera (idle:
+    a tracker without one is no valid scenario's): three UAVs, three cameras."""
     sc = load_scenario("collaborative")
-    tracker = next(u for u in sc.uavs if u.role.value == "tracker")
-    extra = tracker.model_copy(update={"name": "tracker2", "start_m": (-12.0, 0.0, 0.0), "cameras": ()})
+    tracker = next(u for u in sc.uavs if u.role == Role.TRACKER)
+    extra = tracker.model_copy(update={"name": "tracker2", "role": Role.IDLE, "start_m": (-12.0, 0.0, 0.0),
+                                       "cameras": ()})
     return sc.model_copy(update={"uavs": (*sc.uavs, extra)})
 
 

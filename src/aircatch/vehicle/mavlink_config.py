@@ -12,9 +12,8 @@ import enum
 from pathlib import Path
 from typing import Annotated
 
-from pydantic import Field, ValidationError, model_validator
-
 import numpy as np
+from pydantic import Field, ValidationError, model_validator
 
 from aircatch.config.loader import format_validation_error
 from aircatch.config.models import (MAX_ARENA_HEIGHT_M, MAX_DURATION_S, MIN_GUIDANCE_RATE_HZ, Angle, ArenaConfig,
