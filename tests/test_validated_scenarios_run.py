@@ -14,6 +14,7 @@ from aircatch.config.loader import parse_scenario
 from aircatch.config.models import Role, Scenario
 from aircatch.errors import ScenarioError
 from aircatch.experiments.mission_run import run_mission
+from aircatch.experiments.referee import Cause
 from aircatch.experiments.world_run import run_world
 
 SEED = 14
@@ -21,7 +22,7 @@ CASES_PER_SCENARIO = 2
 # Changes per case: a number scaled by a factor drawn log-uniformly in 1/SPREAD..SPREAD or, one
 # time in REMOVE_ONE_IN, a UAV, camera or object taken out.
 CHANGES, SPREAD, REMOVE_ONE_IN = 3, 10.0, 4
-# Tries at a valid variant before a case settles for the scenario as it is.
+# Draws of changes per case, the first that validates is flown.
 TRIES = 50
 # The slowest rates the models allow.
 SLOWEST_SIM = {"physics_rate_hz": 200.0, "control_rate_hz": 50.0, "air_rate_hz": 10.0, "camera_rate_hz": 5.0,
@@ -49,7 +50,8 @@ def _parent(d, path):
 
 
 def _variant(sc: Scenario, rng: random.Random) -> tuple[Scenario, list]:
-    """The scenario with CHANGES of its numbers scaled at random, the first such that validates."""
+    """The first of up to TRIES random sets of CHANGES changes that validates, and its changes
+    (none where no set did)."""
     base = sc.model_dump(mode="json")
     leaves = list(_leaves(base))
     items = [(p, v) for p, v in leaves if isinstance(v, dict)]
@@ -80,11 +82,12 @@ def _variant(sc: Scenario, rng: random.Random) -> tuple[Scenario, list]:
 def _first_second(sc: Scenario, seed: int) -> None:
     sc = sc.model_copy(update={"sim": sc.sim.model_copy(update={"duration_s": 1.0})})
     if any(u.role == Role.GRABBER for u in sc.uavs):
+        # It may end early on a verdict (the referee's collision, a ball knocked off): not an error.
         r = run_mission(sc, seed=seed)
-        assert r.error is None and r.duration_s >= 1.0 - 1e-6, r.error
+        assert r.error is None and r.cause != Cause.ERROR.value, r.error
     else:
         # A scenario without a grabber is a world to look at (aircatch world, dataset render).
-        assert run_world(sc, 1.0, progress=False).duration_s >= 1.0 - 1e-6
+        assert run_world(sc, 1.0, progress=False).duration_s == pytest.approx(1.0)
 
 
 def _cases():
