@@ -159,8 +159,7 @@ def test_a_bad_estimator_is_rejected_at_load_with_the_field_named(est, field, al
 
 def _hover_at(make_scenario, estimator, target=(1.0, -1.0, 5.0)):
     """Take off, fly to ``target`` and hold it; the estimated and true positions (n, 3) over 8 s."""
-    sc = make_scenario(uavs=[{"name": "grabber", "role": "grabber", "manipulator": {},
-                              "sensors": {"estimator": estimator}}])
+    sc = make_scenario(uavs=[{"name": "grabber", "manipulator": {}, "sensors": {"estimator": estimator}}])
     sim = Simulation(sc, seed=4)
     g = sim.vehicles["grabber"]
     g.arm_and_takeoff(target[2])
