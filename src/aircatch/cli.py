@@ -427,6 +427,25 @@ def _cmd_abort(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_loop_campaign(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from aircatch.config import load_scenario
+    from aircatch.experiments.ardupilot_sitl import find_arducopter
+    from aircatch.experiments.loop_campaign import loop_campaign
+    from aircatch.experiments.run_outputs import run_folder
+
+    sc = load_scenario(args.scenario)
+    binary = find_arducopter(args.arducopter) if args.autopilot == "ardupilot" else None
+    out = Path(args.out) if args.out else run_folder(f"loop_{sc.name}_{args.autopilot}")
+    camp = loop_campaign(sc, args.runs, args.autopilot, args.speedup, out, args.base_port,
+                         first_seed=args.first_seed, arducopter=binary, instance=args.ardupilot_instance,
+                         progress=lambda s: print(s, flush=True))
+    print(camp.summary())
+    print(f"results: {out / 'loop_campaign.json'}")
+    return 0
+
+
 def _cmd_keygen(args: argparse.Namespace) -> int:
     from aircatch.mission.comms_keys import write_key_pair
 
@@ -623,6 +642,24 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("name", help="the UAV's (or operator's) name")
     s.add_argument("--out", required=True, help="folder for NAME.key (private) and NAME.pub")
     s.set_defaults(func=_cmd_keygen)
+
+    s = sub.add_parser("loop-campaign",
+                       help="seeded runs flown by `aircatch fly` processes against `aircatch sitl`, with the "
+                            "simulated autopilot or ArduPilot's in the loop")
+    s.add_argument("scenario")
+    s.add_argument("--autopilot", choices=["sim", "ardupilot"], default="sim")
+    s.add_argument("--runs", type=int, default=10)
+    s.add_argument("--first-seed", type=int, default=0)
+    s.add_argument("--speedup", type=float, default=1.0,
+                   help="simulated seconds per wall second for every process (ArduPilot with two UAVs keeps "
+                        "about 1x on two cores)")
+    s.add_argument("--base-port", type=int, default=16550, help="UDP ports BASE .. BASE+299 (default 16550)")
+    s.add_argument("--arducopter", default=None, metavar="PATH",
+                   help="the arducopter SITL binary or its folder (default $AIRCATCH_ARDUPILOT_SITL, or on PATH)")
+    s.add_argument("--ardupilot-instance", type=int, default=0, metavar="N",
+                   help="first SITL instance (its SERIAL0 on TCP 5760 + 10 N)")
+    s.add_argument("--out", default=None, help="folder for each run's files (default runs/loop_SCENARIO_AUTOPILOT)")
+    s.set_defaults(func=_cmd_loop_campaign)
     return p
 
 

@@ -45,8 +45,10 @@ THRUST_EXPO = 0.65
 
 # Physics frames per second with ArduPilot in the loop: SIM_JSON reads one IMU sample per frame,
 # and ArduCopter refuses to arm with its gyro sampled below 1.8 times its 400 Hz main loop
-# ("Gyro rate < loop rate x1.8"); 1200 Hz is its own SITL's default frame rate.
-FRAME_RATE_HZ = 1200.0
+# ("Gyro rate < loop rate x1.8", 720 Hz); 800 Hz also gives each main-loop pass exactly two
+# frames.  (Its own SITL models run at 1200 Hz: two thirds of that cost here is the difference
+# between keeping real time with two UAVs on two cores and not.)
+FRAME_RATE_HZ = 800.0
 
 
 class ArdupilotLinkError(AircatchError):

@@ -66,6 +66,11 @@ _RC_HIGH = 1900
 HOME = "-35.363261,149.165230,584,0"
 
 
+def serial0_url(instance: int) -> str:
+    """The pymavlink URL of SITL instance ``instance``'s SERIAL0, where a companion connects."""
+    return f"tcp:127.0.0.1:{_SERIAL0_BASE + _PORT_STRIDE * instance}"
+
+
 def find_arducopter(explicit: str | os.PathLike | None = None) -> Path:
     """The ``arducopter`` SITL binary: ``explicit``, else $AIRCATCH_ARDUPILOT_SITL (the binary
     or its folder), else ``arducopter`` on PATH."""
@@ -167,7 +172,7 @@ class ArducopterInstance:
 
     @property
     def mavlink_url(self) -> str:
-        return f"tcp:127.0.0.1:{_SERIAL0_BASE + _PORT_STRIDE * self.instance}"
+        return serial0_url(self.instance)
 
     @property
     def rc_port(self) -> int:

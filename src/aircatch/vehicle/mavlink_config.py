@@ -291,10 +291,10 @@ class NetCommsConfig(StrictModel):
     # Reports whose send time stamp is further than this from our clock are rejected (s); the
     # UAVs' clocks must agree to better than this (GPS time, chrony).  A minute at most: beyond
     # it a replay window, not a clock tolerance.
-    max_age_s: Annotated[float, Field(gt=0, le=60, allow_inf_nan=False)] = 2.0
+    max_age_s: Annotated[Float, Field(gt=0, le=60)] = 2.0
     # Most messages one sender puts on the link per second (the same on every UAV: receivers
     # rate-limit each sender from it).
-    max_rate_hz: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] = 20.0
+    max_rate_hz: Annotated[Float, Field(gt=0, le=1000)] = 20.0
 
     @field_validator("key")
     @classmethod
