@@ -13,6 +13,7 @@ import threading
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import yaml
@@ -25,6 +26,7 @@ from aircatch.onboard.runner import OnboardRunner
 from aircatch.vehicle.clock import ScaledClock
 from aircatch.vehicle.interface import FlightMode
 from aircatch.vehicle.mavlink_config import ArmServoConfig, FlyConfig, MavlinkConfig
+from aircatch.vehicle.frames import world_to_heading
 from aircatch.vehicle.mavlink_vehicle import MavlinkVehicle, VehicleLinkError
 
 SITL = Path(os.environ.get("AIRCATCH_ARDUPILOT_SITL",
@@ -267,4 +269,76 @@ def test_sigint_on_arducopter_retracts_the_arm_and_lands(arducopter, make_scenar
     assert res.error is None, res.error
     assert any("abort (SIGINT): land" in e for e in events), events
     assert runner.vehicle.arm_extension_commanded == 0.0
+    _assert_landed_and_disarmed(arducopter, clock)
+
+
+def _ball_video(path, seconds, centre_px, radius_px, fps=30):
+    """A red ball held still in the image on a grey sky, at the calibration's 640x480."""
+    w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (640, 480))
+    try:
+        frame = np.full((480, 640, 3), 185, np.uint8)
+        cv2.circle(frame, centre_px, radius_px, (30, 30, 200), -1, lineType=cv2.LINE_AA)
+        for _ in range(int(seconds * fps)):
+            w.write(frame)
+    finally:
+        w.release()
+
+
+def test_tracking_a_ball_on_video_arducopter_flies_the_commanded_velocity(arducopter, make_scenario, tmp_path):
+    # The ball held right of and above the image centre at about 6 m: the body camera's
+    # guidance (eqs. 1-3) commands a constant yaw rate, climb and approach, and ArduCopter flies
+    # each at its sign and size.
+    clock = ScaledClock(SPEEDUP)
+    _ready_on_the_ground(arducopter, clock)
+    sc = make_scenario()
+    (tmp_path / "scenario.yaml").write_text(yaml.safe_dump(sc.model_dump(mode="json")))
+    fx = FlyConfig().calibration.fx
+    _ball_video(tmp_path / "ball.mp4", 90.0, (400, 200), round(fx * sc.target.rod.ball_diameter_m / 2 / 6.0))
+    fly = FlyConfig.model_validate({
+        "scenario": str(tmp_path / "scenario.yaml"), "drone_detector": False, "time_scale": SPEEDUP,
+        "max_duration_s": 150.0, "mavlink": {"url": f"tcp:127.0.0.1:{arducopter}", "heartbeat_timeout_s": 30.0}})
+    runner = OnboardRunner(fly, Role.GRABBER, cameras=[f"grabber_body={tmp_path / 'ball.mp4'}"])
+    commands, flown = [], []
+    sent = MavlinkVehicle.send_body_velocity
+
+    def record(self, cmd):
+        commands.append((self.clock(), cmd.v_B.copy(), cmd.yaw_rate))
+        st = self.state()
+        flown.append((self.clock(), world_to_heading(st.v_W, st.yaw), st.omega_B[2]))
+        sent(self, cmd)
+
+    def operator():
+        # Twelve mission seconds of tracking, then the operator lands it.
+        end = time.monotonic() + 120
+        while time.monotonic() < end:
+            a = runner.agent
+            if a is not None and a.state is not None and a.state.value == "track_ball":
+                break
+            time.sleep(0.05)
+        t0 = clock()
+        while clock() - t0 < 12.0:
+            time.sleep(0.05)
+        runner.request_abort("test over")
+
+    MavlinkVehicle.send_body_velocity = record
+    try:
+        th = threading.Thread(target=operator, daemon=True)
+        th.start()
+        res = runner.run()
+        th.join(timeout=5)
+    finally:
+        MavlinkVehicle.send_body_velocity = sent
+    assert res.error is None, res.error
+    assert any(s.startswith("track_ball") for _, s in res.mission_log), res.mission_log
+    # Steady tracking: commands unchanged over the last 2 s (the image does not move).
+    steady = [(t, v, r) for t, v, r in commands if t > commands[-1][0] - 6.0]
+    v_cmd = np.mean([v for _, v, _ in steady], axis=0)
+    r_cmd = float(np.mean([r for _, _, r in steady]))
+    assert max(float(np.abs(v - v_cmd).max()) for _, v, _ in steady) < 0.05
+    assert v_cmd[0] > 0.3 and v_cmd[2] > 0.05 and r_cmd < -0.05  # towards, up, turning right
+    late = [(v, r) for t, v, r in flown if t > commands[-1][0] - 3.0]
+    v_fly = np.mean([v for v, _ in late], axis=0)
+    r_fly = float(np.mean([r for _, r in late]))
+    assert np.abs(v_fly - v_cmd).max() < 0.1, (v_fly, v_cmd)
+    assert abs(r_fly - r_cmd) < 0.05, (r_fly, r_cmd)
     _assert_landed_and_disarmed(arducopter, clock)

@@ -10,6 +10,7 @@ import pytest
 from mavlink_fakes import running_sitl
 from pymavlink import mavutil
 
+from aircatch.config.airframe_geometry import boot_position
 from aircatch.messages import BodyVelocityCommand, PositionCommand
 from aircatch.vehicle import mavlink_messages as mm
 from aircatch.vehicle.clock import ScaledClock
@@ -97,9 +98,11 @@ def test_endpoint_answers_documented_arducopter_messages(sitl):
         assert _ack(conn, mav.MAV_CMD_NAV_TAKEOFF) == mav.MAV_RESULT_ACCEPTED
         _sim_wait(srv, lambda: veh.mode() == FlightMode.HOLD, 10.0, "take-off", conn=conn)
         lp = _latest(conn, "LOCAL_POSITION_NED")
-        # 3 m up is z = -3 in NED from the EKF origin, the ground point under the start
-        # (the body's origin sits a gear height above it).
-        assert lp.z == pytest.approx(-veh.state().p_W[2], abs=0.05)
+        # NED z from the EKF origin, which is where the body's origin stood at boot (a gear
+        # height above the ground point under the start), as ArduPilot's is.
+        origin = boot_position(veh.cfg)
+        assert origin[2] == pytest.approx(0.39, abs=0.01)
+        assert lp.z == pytest.approx(-(veh.state().p_W[2] - origin[2]), abs=0.05)
         assert veh.state().p_W[2] == pytest.approx(3.0 + 0.39, abs=0.2)
         # "fly forward at 1m/s": frame 9, mask 3527; the UAV faces east (ENU yaw 0).
         p0 = veh.state().p_W
@@ -152,7 +155,7 @@ def test_bridge_flies_the_simulated_vehicle(sitl):
     srv, port = sitl
     veh = srv.sim.vehicles["grabber"]
     cfg = MavlinkConfig(url=f"udpout:127.0.0.1:{port}", heartbeat_timeout_s=5.0)
-    v = MavlinkVehicle("grabber", cfg, origin_W=veh.cfg.start_m, clock=ScaledClock(SPEEDUP),
+    v = MavlinkVehicle("grabber", cfg, origin_W=boot_position(veh.cfg), clock=ScaledClock(SPEEDUP),
                        arm=srv.opts.arm_servo, stroke_m=veh.cfg.manipulator.stroke_m,
                        grab=GrabSwitchConfig())
     with v:

@@ -653,7 +653,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--speedup", type=float, default=1.0,
                    help="simulated seconds per wall second for every process (ArduPilot with two UAVs keeps "
                         "about 1x on two cores)")
-    s.add_argument("--base-port", type=int, default=16550, help="UDP ports BASE .. BASE+299 (default 16550)")
+    s.add_argument("--base-port", type=int, default=16550, help="UDP ports BASE .. BASE+309 (default 16550)")
     s.add_argument("--arducopter", default=None, metavar="PATH",
                    help="the arducopter SITL binary or its folder (default $AIRCATCH_ARDUPILOT_SITL, or on PATH)")
     s.add_argument("--ardupilot-instance", type=int, default=0, metavar="N",

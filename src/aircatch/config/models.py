@@ -621,6 +621,7 @@ class GrabberMissionConfig(StrictModel):
     # the range's error at under a metre and the ball's settling into the basket take less.
     miss_margin_s: Pos = 0.35
     max_attempts: Annotated[Int, Field(ge=1, le=20)] = 4
+    # Mission seconds from the grabber's first tick until it gives up.
     time_limit_s: Pos = 150.0
     # Closest our UAV may come to the target drone's body and propellers, surface to surface (m).
     min_clearance_m: Pos = 0.6

@@ -31,10 +31,12 @@ from aircatch.experiments.ardupilot_sitl import ArdupilotOptions, serial0_url
 from aircatch.experiments.campaign import wilson_interval
 from aircatch.mission.comms_keys import write_key_pair
 
-# Port offsets from the campaign's base port: UAV i's simulated autopilot on BASE + i, its camera
-# feed on BASE + 100 + i, its comms on BASE + 200 + i (as `aircatch sitl` numbers them).
+# Port offsets from the campaign's base port (UDP): UAV i's simulated autopilot on BASE + i, its
+# camera feed on BASE + 100 + i (as `aircatch sitl` numbers them), its comms on BASE + 200 + i, and
+# with ArduPilot in the loop its JSON physics link on BASE + 300 + i.
 _CAMERA_OFFSET = 100
 _COMMS_OFFSET = 200
+_JSON_OFFSET = 300
 # Wall seconds for `aircatch sitl` to open its ports before the agents connect.
 _START_WALL_S = 3.0
 # Mission seconds a runner has beyond the scenario's duration to land and report.
@@ -56,6 +58,7 @@ class LoopRun:
     captured: bool
     collisions: int
     outcomes: dict[str, str]
+    states: dict[str, list[str]]       # each agent's mission states, in order
     errors: dict[str, str]
     sim_duration_s: float
     wall_s: float
@@ -139,6 +142,7 @@ def run_once(scenario: Scenario, seed: int, autopilot: str, speedup: float, work
                      "--speedup", f"{speedup:g}", "--duration", f"{duration:g}", "--json", "-v"]
     if ardupilot:
         sitl_cmd += ["--autopilot", "ardupilot", "--ardupilot-instance", str(instance),
+                     "--ardupilot-json-port", str(base_port + _JSON_OFFSET),
                      "--ardupilot-dir", str(workdir / "ardupilot")]
         if arducopter is not None:
             sitl_cmd += ["--arducopter", str(arducopter)]
@@ -190,6 +194,7 @@ def run_once(scenario: Scenario, seed: int, autopilot: str, speedup: float, work
     return LoopRun(seed=seed, captured=any(world["ball_in_basket"].values()) and collisions == 0,
                    collisions=collisions,
                    outcomes={n: a.get("outcome", "no report") for n, a in agents.items()},
+                   states={n: [s.split(":")[0] for _, s in a.get("mission_log", [])] for n, a in agents.items()},
                    errors={n: a["error"] for n, a in agents.items() if a.get("error")},
                    sim_duration_s=world["duration_s"], wall_s=time.monotonic() - wall0)
 

@@ -89,6 +89,7 @@ class GrabberAgent(Agent):
         self._ball_due_t = math.inf
         self._aligned_since: float | None = None
         self._seen_body_t = -math.inf
+        self._t_start = 0.0
         self._egress_v0 = 0.0
         self._v_target = np.zeros(3)
         # The ball velocity the terminal phase last fed forward (m/s, world).
@@ -123,6 +124,9 @@ class GrabberAgent(Agent):
     # ---------------------------------------------------------------------------------- step
     def step(self, t: float) -> None:
         if self.state is None:
+            # The time limit runs from here: on a vehicle the runner may have waited long for the
+            # autopilot's EKF before the mission's first tick.
+            self._t_start = t
             self.set_state(t, GrabberState.WAIT if self.wait_for_report else GrabberState.TAKEOFF)
         st = self.vehicle.state()
         body, ee = self.perception.view(self.body_cam), self.perception.view(self.ee_cam)
@@ -132,7 +136,7 @@ class GrabberAgent(Agent):
             self._seen_ee_t = t
         self._watch_clearance(t, st)
         if self.state not in (GrabberState.EGRESS, GrabberState.LAND, GrabberState.DONE,
-                              GrabberState.FAILED) and t > self.mc.time_limit_s:
+                              GrabberState.FAILED) and t - self._t_start > self.mc.time_limit_s:
             seen = max(self._seen_body_t, self._seen_ee_t)
             lost = t - seen > self.mc.lost_timeout_s
             self._give_up(t, GrabberOutcome.LOST if lost else GrabberOutcome.TIMEOUT,
