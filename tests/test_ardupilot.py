@@ -25,7 +25,7 @@ from aircatch.messages import BodyVelocityCommand
 from aircatch.onboard.runner import OnboardRunner
 from aircatch.vehicle.clock import ScaledClock
 from aircatch.vehicle.interface import FlightMode
-from aircatch.vehicle.mavlink_config import ArmServoConfig, FlyConfig, MavlinkConfig
+from aircatch.vehicle.mavlink_config import ArmServoConfig, CalibrationConfig, FlyConfig, MavlinkConfig
 from aircatch.vehicle.frames import world_to_heading
 from aircatch.vehicle.mavlink_vehicle import MavlinkVehicle, VehicleLinkError
 
@@ -272,6 +272,10 @@ def test_sigint_on_arducopter_retracts_the_arm_and_lands(arducopter, make_scenar
     _assert_landed_and_disarmed(arducopter, clock)
 
 
+# A command held this long (mission s) has been reached by ArduCopter's velocity loop.
+STEADY_S = 1.5
+
+
 def _ball_video(path, seconds, centre_px, radius_px, fps=30):
     """A red ball held still in the image on a grey sky, at the calibration's 640x480."""
     w = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (640, 480))
@@ -285,15 +289,18 @@ def _ball_video(path, seconds, centre_px, radius_px, fps=30):
 
 
 def test_tracking_a_ball_on_video_arducopter_flies_the_commanded_velocity(arducopter, make_scenario, tmp_path):
-    # The ball held right of and above the image centre at about 6 m: the body camera's
-    # guidance (eqs. 1-3) commands a constant yaw rate, climb and approach, and ArduCopter flies
-    # each at its sign and size.
+    # A ball held in the image at about 6 m: the body camera's guidance (eqs. 1-3) commands
+    # the approach (here at the 2 m/s the test allows), and ArduCopter flies every command at
+    # its sign and size.
     clock = ScaledClock(SPEEDUP)
     _ready_on_the_ground(arducopter, clock)
-    sc = make_scenario()
+    # At most 2 m/s, the speeds of tracking and approach (not of a dash after a moving ball).
+    base = make_scenario().model_dump(mode="json")
+    base["uavs"][0]["guidance"]["max_speed_mps"] = 2.0
+    sc = make_scenario(uavs=base["uavs"])
     (tmp_path / "scenario.yaml").write_text(yaml.safe_dump(sc.model_dump(mode="json")))
-    fx = FlyConfig().calibration.fx
-    _ball_video(tmp_path / "ball.mp4", 90.0, (400, 200), round(fx * sc.target.rod.ball_diameter_m / 2 / 6.0))
+    fx = CalibrationConfig().fx  # a video source without its own calibration is taken as the C920
+    _ball_video(tmp_path / "ball.mp4", 90.0, (320, 200), round(fx * sc.target.rod.ball_diameter_m / 2 / 6.0))
     fly = FlyConfig.model_validate({
         "scenario": str(tmp_path / "scenario.yaml"), "drone_detector": False, "time_scale": SPEEDUP,
         "max_duration_s": 150.0, "mavlink": {"url": f"tcp:127.0.0.1:{arducopter}", "heartbeat_timeout_s": 30.0}})
@@ -330,15 +337,21 @@ def test_tracking_a_ball_on_video_arducopter_flies_the_commanded_velocity(arduco
         MavlinkVehicle.send_body_velocity = sent
     assert res.error is None, res.error
     assert any(s.startswith("track_ball") for _, s in res.mission_log), res.mission_log
-    # Steady tracking: commands unchanged over the last 2 s (the image does not move).
-    steady = [(t, v, r) for t, v, r in commands if t > commands[-1][0] - 6.0]
-    v_cmd = np.mean([v for _, v, _ in steady], axis=0)
-    r_cmd = float(np.mean([r for _, _, r in steady]))
-    assert max(float(np.abs(v - v_cmd).max()) for _, v, _ in steady) < 0.05
-    assert v_cmd[0] > 0.3 and v_cmd[2] > 0.05 and r_cmd < -0.05  # towards, up, turning right
-    late = [(v, r) for t, v, r in flown if t > commands[-1][0] - 3.0]
-    v_fly = np.mean([v for v, _ in late], axis=0)
-    r_fly = float(np.mean([r for _, r in late]))
-    assert np.abs(v_fly - v_cmd).max() < 0.1, (v_fly, v_cmd)
-    assert abs(r_fly - r_cmd) < 0.05, (r_fly, r_cmd)
+    # The scene cannot move (a still image of a ball the vehicle flies towards), so the agent's
+    # world filter sees the ball move with it and the commands wander; where one axis's command
+    # has held for 1.5 s, the vehicle's velocity on that axis must be it.
+    t_cmd = np.array([t for t, _, _ in commands])
+    cmd = np.array([[*v, r] for _, v, r in commands])
+    got = np.array([[*v, r] for _, v, r in flown])
+    checked = 0
+    for axis, name in enumerate(("forward", "left", "up", "yaw rate")):
+        for k in range(len(t_cmd)):
+            held = (t_cmd > t_cmd[k] - STEADY_S) & (t_cmd <= t_cmd[k])
+            if t_cmd[k] - t_cmd[0] < STEADY_S or np.ptp(cmd[held, axis]) > 0.05:
+                continue
+            checked += 1
+            assert abs(got[k, axis] - cmd[k, axis]) < 0.1, (name, t_cmd[k], cmd[k, axis], got[k, axis])
+            assert np.sign(got[k, axis]) == np.sign(cmd[k, axis]) or abs(cmd[k, axis]) < 0.1
+    assert checked > 40, checked
+    assert cmd[-1, 0] > 1.0  # the approach was flown, not only a hover
     _assert_landed_and_disarmed(arducopter, clock)
