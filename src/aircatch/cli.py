@@ -435,6 +435,10 @@ def _cmd_loop_campaign(args: argparse.Namespace) -> int:
     from aircatch.experiments.loop_campaign import loop_campaign
     from aircatch.experiments.run_outputs import run_folder
 
+    import signal
+
+    # A SIGTERM unwinds like Ctrl-C, so that each run's processes are stopped on the way out.
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     sc = load_scenario(args.scenario)
     binary = find_arducopter(args.arducopter) if args.autopilot == "ardupilot" else None
     out = Path(args.out) if args.out else run_folder(f"loop_{sc.name}_{args.autopilot}")

@@ -19,9 +19,11 @@ import math
 import os
 import select
 import shutil
+import signal
 import socket
 import struct
 import subprocess
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,6 +52,8 @@ MAX_INSTANCE = 255
 # A frame not answered for this long (wall s) is a lost instance; ArduPilot itself re-sends its
 # servo packet once a second while it waits for our reply.
 FRAME_TIMEOUT_S = 10.0
+# SITL acts on SIGTERM only between frames: without our physics it waits forever (then SIGKILL).
+_TERM_WAIT_S = 2.0
 # RC inputs sent this often (s of simulation): SITL keeps the last values between packets, and
 # the runner reads the switch's channel from 10 Hz RC_CHANNELS.
 RC_PERIOD_S = 0.05
@@ -144,6 +148,17 @@ def write_params(path: Path, params: dict[str, float]) -> Path:
     return path
 
 
+def _die_with_parent() -> None:
+    """In the child before exec: on Linux, killed when the process that started it dies, so that
+    a simulator killed outright leaves no autopilot holding its ports.  SIGKILL: SITL catches
+    SIGTERM, and while it waits for a physics frame that will never come it never acts on it."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
+
+
 class ArducopterInstance:
     """One ``arducopter --model JSON`` process, its working folder and its ports."""
 
@@ -165,7 +180,7 @@ class ArducopterInstance:
         self._log = open(self.log_path, "w")
         try:
             self.proc = subprocess.Popen(cmd, cwd=workdir, stdout=self._log, stderr=subprocess.STDOUT,
-                                         stdin=subprocess.DEVNULL)
+                                         stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
         except OSError as e:
             self._log.close()
             raise ArdupilotLinkError(f"cannot start {binary}: {e}") from None
@@ -191,7 +206,7 @@ class ArducopterInstance:
         if self.proc.poll() is None:
             self.proc.terminate()
             try:
-                self.proc.wait(timeout=5.0)
+                self.proc.wait(timeout=_TERM_WAIT_S)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()

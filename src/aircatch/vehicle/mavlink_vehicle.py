@@ -623,9 +623,11 @@ class MavlinkVehicle(Vehicle):
             # With a downward rangefinder in use (WPNAV_RFND_USE, on by default), ArduCopter's
             # take-off altitude is the distance it measures to the ground, not the EKF's height
             # above the origin: the two differ by the gear's height and the ground's slope.
-            lidar_fresh = self.clock() - self._lidar_t < self.cfg.telemetry_timeout_s
+            # An out-of-range reading (inf: on the ground below its minimum, or above its
+            # maximum) says nothing about the take-off's altitude.
+            lidar = self._lidar_m if self.clock() - self._lidar_t < self.cfg.telemetry_timeout_s else math.inf
             if -self._p_ned[2] + self.origin_W[2] >= self._takeoff_z - tol or \
-                    (lidar_fresh and self._lidar_m >= self._takeoff_alt - tol):
+                    (math.isfinite(lidar) and lidar >= self._takeoff_alt - tol):
                 self._phase = _Phase.FLYING
                 if self._kind == _Kind.NONE:
                     self._kind = _Kind.HOLD
