@@ -194,3 +194,31 @@ def test_bridge_flies_the_simulated_vehicle(sitl):
         _sim_wait(srv, lambda: v.mode() == FlightMode.LANDED, 40.0, "RTL and landing")
         assert np.linalg.norm(veh.state().p_W[:2] - start[:2]) < 1.0
         assert v.error is None and v.watchdog_trips <= 1
+
+
+def test_a_malformed_camera_feed_datagram_is_refused_never_raised_into_the_runner():
+    import json as _json
+
+    from aircatch.messages import BallDetection, CameraIntrinsics, CameraObservation
+    from aircatch.onboard.camera_feed import FeedError, decode_frame, encode_frame
+
+    det = BallDetection(t=1.0, u=320.0, v=240.0, diameter_px=12.0, score=0.9, border_cut=False,
+                        cov_uv=np.eye(2) * 0.2, diameter_sigma_px=0.5)
+    obs = CameraObservation(t=1.0, camera="grabber_body", detections=(det,),
+                            intrinsics=CameraIntrinsics(640, 480, 500.0, 500.0, 320.0, 240.0),
+                            R_WC=np.eye(3), p_W=np.zeros(3))
+    good = encode_frame(obs, with_image=False)
+    f = decode_frame(good)
+    assert f.camera == "grabber_body" and f.detections[0].u == pytest.approx(320.0)
+    head = _json.loads(good.partition(b"\n")[0])
+
+    def with_(**kw):
+        return _json.dumps({**head, **kw}).encode() + b"\n"
+
+    bad = [b"[1, 2]\n", b"null\n", b"[" * 3000 + b"\n", with_(t=float("nan")), with_(t="abc"),
+           with_(K=[640, 480, float("inf"), 500, 320, 240]), with_(K=[0, 480, 500, 500, 320, 240]),
+           with_(dets=[[1, 2, 3]]), with_(dets=[[float("nan")] * 9]), with_(cam=None), with_(boxes=[["x"]]),
+           good.replace(b'"v":1', b'"v":7')]
+    for data in bad:
+        with pytest.raises(FeedError):
+            decode_frame(data)

@@ -24,6 +24,10 @@ from aircatch.messages import BallDetection, CameraIntrinsics, CameraObservation
 
 _VERSION = 1
 MAX_DATAGRAM = 65000
+# Numbers per detection row: u, v, diameter, score, border cut, cov_uv (3), diameter sigma.
+_DET_FIELDS = 9
+# Widest image a feed may describe (px): the scenario's camera bound.
+_MAX_IMAGE_SIDE = 4096
 
 
 class FeedError(AircatchError):
@@ -69,33 +73,58 @@ def encode_frame(obs: CameraObservation, with_image: bool, jpeg_quality: int = 8
     return out if len(out) <= MAX_DATAGRAM else None
 
 
+def _no_constant(name: str):
+    raise ValueError(f"non-finite number {name}")
+
+
+def _finite(x, what: str) -> float:
+    v = float(x)
+    if isinstance(x, bool) or not math.isfinite(v):
+        raise ValueError(f"{what} is not a finite number: {x!r}")
+    return v
+
+
 def decode_frame(data: bytes) -> FeedFrame:
-    """Inverse of :func:`encode_frame`; raises :class:`FeedError` on anything malformed."""
+    """Inverse of :func:`encode_frame`; raises :class:`FeedError` on anything malformed: a header
+    that is not a JSON object, a number that is not finite, intrinsics no camera has, a detection
+    row of the wrong length, nesting deeper than the format has."""
     head_b, sep, body = data.partition(b"\n")
     if not sep:
         raise FeedError("camera feed datagram without a header line")
     try:
-        h = json.loads(head_b)
+        h = json.loads(head_b, parse_constant=_no_constant)
+        if not isinstance(h, dict):
+            raise ValueError(f"the header is a {type(h).__name__}, not an object")
         if h.get("v") != _VERSION:
             raise FeedError(f"camera feed version {h.get('v')!r}, expected {_VERSION}")
-        w, hh, fx, fy, cx, cy = h["K"]
-        K = CameraIntrinsics(int(w), int(hh), float(fx), float(fy), float(cx), float(cy))
-        t = float(h["t"])
+        cam = h["cam"]
+        if not isinstance(cam, str) or not cam:
+            raise ValueError(f"camera name {cam!r}")
+        w, hh, fx, fy, cx, cy = (_finite(x, "intrinsics") for x in h["K"])
+        if not (0 < w <= _MAX_IMAGE_SIDE and 0 < hh <= _MAX_IMAGE_SIDE and fx > 0 and fy > 0):
+            raise ValueError(f"intrinsics {h['K']!r}")
+        K = CameraIntrinsics(int(w), int(hh), fx, fy, cx, cy)
+        t = _finite(h["t"], "time")
         dets = None
         if h["dets"] is not None:
+            rows = [[_finite(x, "detection") for x in r] for r in h["dets"]]
+            if any(len(r) != _DET_FIELDS for r in rows):
+                raise ValueError(f"a detection row is not {_DET_FIELDS} numbers")
             dets = tuple(BallDetection(t=t, u=r[0], v=r[1], diameter_px=r[2], score=r[3], border_cut=bool(r[4]),
                                        cov_uv=np.array([[r[5], r[6]], [r[6], r[7]]]), diameter_sigma_px=r[8])
-                         for r in h["dets"])
-        boxes = tuple(tuple(b) for b in h.get("boxes", ()))
-    except (ValueError, KeyError, TypeError, IndexError) as e:
+                         for r in rows)
+        boxes = tuple(tuple(_finite(x, "box") for x in b) for b in h.get("boxes", ()))
+    except (ValueError, KeyError, TypeError, IndexError, RecursionError, AircatchError) as e:
+        if isinstance(e, FeedError):
+            raise
         raise FeedError(f"malformed camera feed header: {e}") from None
     image = None
     if dets is None:
         arr = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_COLOR)
         if arr is None:
-            raise FeedError(f"camera {h['cam']}: undecodable JPEG in the feed")
+            raise FeedError(f"camera {cam}: undecodable JPEG in the feed")
         image = cv2.cvtColor(arr, cv2.COLOR_BGR2RGB)
-    return FeedFrame(str(h["cam"]), t, K, dets, image, boxes)
+    return FeedFrame(cam, t, K, dets, image, boxes)
 
 
 def parse_feed_address(source: str) -> tuple[str, int]:
