@@ -189,6 +189,7 @@ def run_once(scenario: Scenario, seed: int, autopilot: str, speedup: float, work
         world = json.loads(sim_text)
     except json.JSONDecodeError:
         raise LoopCampaignError(f"seed {seed}: aircatch sitl did not report (see {workdir / 'sitl.log'})") from None
+    (workdir / "world.json").write_text(sim_text)
     agents = {name: _json_tail(out.get(name, "")) or {} for _, name, _ in flown}
     collisions = sum(e["kind"] == "collision" for e in world["events"])
     return LoopRun(seed=seed, captured=any(world["ball_in_basket"].values()) and collisions == 0,
