@@ -115,11 +115,25 @@ def rate_gains(uav: UavConfig) -> dict[str, float]:
     return out
 
 
+def kinematic_limits(uav: UavConfig) -> dict[str, float]:
+    """ArduCopter's limits on GUIDED's velocity shaping set to the scenario's autopilot's, so that
+    ArduPilot and the simulated autopilot fly the mission with the same accelerations, speeds and
+    tilt.  ArduCopter's defaults are gentler (1 m/s^2 vertically, 2.5 horizontally, 30 deg of
+    tilt): with them the terminal phase's corrections come late, and the first run-ins of four
+    collaborative runs knocked the ball off (docs/reproduction.md)."""
+    ap = uav.autopilot
+    return {"WPNAV_ACCEL": round(ap.accel_xy_max_mps2 * 100.0), "WPNAV_ACCEL_Z": round(ap.accel_z_max_mps2 * 100.0),
+            "PSC_JERK_XY": ap.jerk_xy_max_mps3, "ANGLE_MAX": round(ap.max_tilt_deg * 100.0),
+            "WPNAV_SPEED_UP": round(ap.max_speed_z_mps * 100.0), "WPNAV_SPEED_DN": round(ap.max_speed_z_mps * 100.0),
+            "ATC_ACCEL_Y_MAX": round(ap.yaw_accel_max_deg_s2 * 100.0)}
+
+
 def airframe_params(uav: UavConfig, arm: ArmServoConfig, grab_rc_channel: int) -> dict[str, float]:
     """ArduCopter parameters that make it our airframe and wire our arm, switch and lidar."""
     tw = uav.airframe.thrust_to_weight
     return {
         **rate_gains(uav),
+        **kinematic_limits(uav),
         "FRAME_CLASS": FRAME_CLASS_QUAD, "FRAME_TYPE": FRAME_TYPE_H,
         "MOT_PWM_MIN": PWM_MIN, "MOT_PWM_MAX": PWM_MAX, "MOT_THST_EXPO": THRUST_EXPO,
         # Hover needs 1/(thrust-to-weight) of full thrust; ArduCopter learns it from there.

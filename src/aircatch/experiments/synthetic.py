@@ -24,7 +24,7 @@ from aircatch.errors import WorldError
 from aircatch.geometry.occlusion import SphereView
 from aircatch.geometry.rotations import euler_to_matrix, matrix_to_quat
 from aircatch.messages import CameraIntrinsics
-from aircatch.sensors.image_degradation import AugmentSettings, apply_degradation, draw_degradation
+from aircatch.sensors.image_degradation import AugmentSettings, Degradation, apply_degradation, draw_degradation
 from aircatch.sensors.scene_truth import DroneView, SceneTruth
 from aircatch.world.cameras import CameraRig
 from aircatch.world.target_pattern import make_pattern
