@@ -134,7 +134,8 @@ def test_stale_report_does_not_start_the_mission_and_lost_link_times_out(make_sc
     agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: False, ee_visible=lambda t: False,
                                time_limit_s=20.0)
     bus.send(9.0, "tracker", BallReport(1.0, "tracker", np.array([10.0, 0, 6]), np.zeros(3), np.eye(3), 1))
-    _run(agent, veh, 9.0, 25.0)
+    # The time limit runs from the agent's first tick (9 s).
+    _run(agent, veh, 9.0, 30.0)
     assert agent.perception.reports_rejected == 1
     assert "takeoff" not in _states(agent)
     assert agent.outcome == GrabberOutcome.LOST and veh.landed_called
