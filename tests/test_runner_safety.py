@@ -187,3 +187,17 @@ def _fly_and_stall(srv, port, sc, speedup, tmp_path):
             proc.kill()
         log.close()
     return (tmp_path / "fly.log").read_text()
+
+
+def test_the_runner_flies_the_trial_the_simulator_draws_from_the_scenarios_seed(tmp_path):
+    # A randomised scenario: the starts (and so the EKF origins) must be the simulator's draw.
+    from aircatch.config import load_scenario
+    from aircatch.config.randomize import draw_trial
+
+    sc = load_scenario("collaborative").model_copy(update={"seed": 7})
+    (tmp_path / "scenario.yaml").write_text(yaml.safe_dump(sc.model_dump(mode="json")))
+    cfg = FlyConfig.model_validate({"scenario": str(tmp_path / "scenario.yaml")})
+    runner = OnboardRunner(cfg, Role.GRABBER, cameras=["sitl:127.0.0.1:1"])
+    drawn = {u.name: u.start_m for u in draw_trial(sc, 7)[0].uavs}
+    assert runner.uav.start_m == drawn[runner.uav.name]
+    assert runner.uav.start_m != {u.name: u.start_m for u in sc.uavs}[runner.uav.name]

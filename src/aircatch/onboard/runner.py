@@ -21,6 +21,7 @@ import numpy as np
 
 from aircatch.config import load_scenario
 from aircatch.config.airframe_geometry import boot_position
+from aircatch.config.randomize import draw_trial
 from aircatch.config.models import CommsConfig, Role, Scenario, UavConfig
 from aircatch.errors import AircatchError, ScenarioError
 from aircatch.mission.agent import Agent, TargetKnowledge
@@ -138,7 +139,12 @@ class OnboardRunner:
         self.role = role
         self.dry_run = dry_run
         self.out = out if out is not None else sys.stdout
-        self.sc = scenario or load_scenario(cfg.scenario)
+        # A scenario with a `randomize:` section is the trial of its seed, as the simulator draws
+        # it: the UAVs' starts (and so the EKF origins) are the drawn ones.
+        if scenario is None:
+            loaded = load_scenario(cfg.scenario)
+            scenario = draw_trial(loaded, loaded.seed)[0]
+        self.sc = scenario
         cfg.check_scenario(self.sc)
         self.uav = pick_uav(self.sc, role, cfg.uav)
         self.camera_specs = parse_camera_args(list(cameras), self.uav, cfg)
