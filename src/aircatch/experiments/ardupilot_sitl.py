@@ -314,26 +314,25 @@ class _Flown:
 class ArdupilotWorld:
     """The world stepped by ArduPilot's frames, one instance per UAV (see the module's text)."""
 
-    def __init__(self, world: World, uavs: list[UavConfig], *, binary: Path, workdir: Path,
-                 instance_base: int, sim_port_base: int, speedup: float, arm: ArmServoConfig,
-                 grab_rc_channel: int, host: str = "127.0.0.1") -> None:
+    def __init__(self, world: World, uavs: list[UavConfig], opts: ArdupilotOptions, *, speedup: float,
+                 arm: ArmServoConfig, host: str = "127.0.0.1") -> None:
         if abs(world.dt_physics * FRAME_RATE_HZ - 1.0) > 1e-5:
             raise ArdupilotLinkError(
                 f"ArduPilot in the loop steps the world one physics step per frame at {FRAME_RATE_HZ:g} Hz; "
                 f"this world's physics runs at {1.0 / world.dt_physics:g} Hz (use for_ardupilot() on the scenario)")
-        if instance_base + len(uavs) - 1 > MAX_INSTANCE:
-            raise ArdupilotLinkError(f"instances {instance_base}-{instance_base + len(uavs) - 1} exceed "
-                                     f"{MAX_INSTANCE}")
-        self.world, self.arm, self.grab_rc_channel = world, arm, grab_rc_channel
+        last = opts.instance_base + len(uavs) - 1
+        if last > MAX_INSTANCE:
+            raise ArdupilotLinkError(f"instances {opts.instance_base}-{last} exceed {MAX_INSTANCE}")
+        self.world, self.arm, self.grab_rc_channel = world, arm, opts.grab_rc_channel
         self.flown: list[_Flown] = []
         self._rc = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             for i, u in enumerate(uavs):
-                link = JsonLink(host, sim_port_base + i)
+                link = JsonLink(host, opts.sim_port_base + i)
                 try:
-                    inst = ArducopterInstance(binary, instance_base + i, i + 1, sim_port_base + i,
-                                              airframe_params(u, arm, grab_rc_channel),
-                                              workdir / u.name, speedup)
+                    inst = ArducopterInstance(opts.binary, opts.instance_base + i, i + 1, opts.sim_port_base + i,
+                                              airframe_params(u, arm, opts.grab_rc_channel),
+                                              opts.workdir / u.name, speedup)
                 except ArdupilotLinkError:
                     link.close()
                     raise

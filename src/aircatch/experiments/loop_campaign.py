@@ -29,12 +29,12 @@ from aircatch.config.randomize import draw_trial
 from aircatch.errors import AircatchError
 from aircatch.experiments.ardupilot_sitl import ArdupilotOptions, serial0_url
 from aircatch.experiments.campaign import wilson_interval
+from aircatch.experiments.sitl import CAMERA_PORT_OFFSET
 from aircatch.mission.comms_keys import write_key_pair
 
 # Port offsets from the campaign's base port (UDP): UAV i's simulated autopilot on BASE + i, its
-# camera feed on BASE + 100 + i (as `aircatch sitl` numbers them), its comms on BASE + 200 + i, and
+# camera feed on BASE + 100 + i (`aircatch sitl`'s numbering), its comms on BASE + 200 + i, and
 # with ArduPilot in the loop its JSON physics link on BASE + 300 + i.
-_CAMERA_OFFSET = 100
 _COMMS_OFFSET = 200
 _JSON_OFFSET = 300
 # Wall seconds for `aircatch sitl` to open its ports before the agents connect.
@@ -162,7 +162,7 @@ def run_once(scenario: Scenario, seed: int, autopilot: str, speedup: float, work
                                                            speedup, ardupilot)))
             procs[name] = subprocess.Popen(
                 py + ["fly", "--role", role.value, "--uav", name, "--config", str(cfg_path),
-                      "--camera", f"sitl:127.0.0.1:{base_port + _CAMERA_OFFSET + i}", "--json", "-v"],
+                      "--camera", f"sitl:127.0.0.1:{base_port + CAMERA_PORT_OFFSET + i}", "--json", "-v"],
                 stdout=subprocess.PIPE, stderr=logs[name], text=True, env=env)
         # The EKF's start (ArduPilot: about 40 s of simulated time) comes before the mission.
         limit = (duration + 60.0) / speedup + _GRACE_WALL_S

@@ -34,6 +34,9 @@ from aircatch.vehicle.copter_endpoint import CLIENT_TIMEOUT_S, CopterEndpoint, S
 
 log = logging.getLogger("aircatch.sitl")
 
+# UAV i's camera feed is on udp BASE + 100 + i unless given its own base port.
+CAMERA_PORT_OFFSET = 100
+
 
 class CameraFeed:
     """One UAV's cameras streamed to whoever subscribes to ``port``."""
@@ -151,16 +154,14 @@ class SitlServer:
         self.ardupilot: ArdupilotWorld | None = None
         self.feeds: list[CameraFeed] = []
         self.rig = None
-        cam_base = opts.camera_base_port if opts.camera_base_port is not None else opts.base_port + 100
+        cam_base = opts.camera_base_port if opts.camera_base_port is not None else \
+            opts.base_port + CAMERA_PORT_OFFSET
         streams = np.random.SeedSequence([self.sim.seed, 7]).spawn(len(scenario.uavs))
         try:
             if ardupilot is not None:
                 flown = [u for u in self.sim.scenario.uavs if u.role != Role.IDLE]
-                self.ardupilot = ArdupilotWorld(
-                    self.sim.world, flown, binary=ardupilot.binary, workdir=ardupilot.workdir,
-                    instance_base=ardupilot.instance_base, sim_port_base=ardupilot.sim_port_base,
-                    speedup=opts.speedup, arm=opts.arm_servo, grab_rc_channel=ardupilot.grab_rc_channel,
-                    host=opts.host)
+                self.ardupilot = ArdupilotWorld(self.sim.world, flown, ardupilot, speedup=opts.speedup,
+                                                arm=opts.arm_servo, host=opts.host)
             for i, u in enumerate(scenario.uavs):
                 if ardupilot is None:
                     self.endpoints.append(CopterEndpoint(self.sim, self.sim.vehicles[u.name], i + 1, opts,

@@ -214,6 +214,17 @@ class SafetyConfig(StrictModel):
         return lo, hi
 
 
+def _loadable_key(load, text: str | None) -> str | None:
+    """``text`` if ``load`` reads a key from it (None passes): a bad key fails at validation,
+    naming its field, not when the comms open."""
+    if text is not None:
+        try:
+            load(text)
+        except CommsError as e:
+            raise ValueError(str(e)) from None
+    return text
+
+
 class SenderConfig(StrictModel):
     """One sender a UAV (or the operator's ``aircatch abort``) hears: its role, its Ed25519
     public key (base64 of the 32 bytes as ``aircatch keygen`` writes it, or PEM; inline or in a
@@ -227,12 +238,7 @@ class SenderConfig(StrictModel):
     @field_validator("public_key")
     @classmethod
     def _public_key(cls, v: str | None) -> str | None:
-        if v is not None:
-            try:
-                load_public_key(v)
-            except CommsError as e:
-                raise ValueError(str(e)) from None
-        return v
+        return _loadable_key(load_public_key, v)
 
     @field_validator("address")
     @classmethod
@@ -299,12 +305,7 @@ class NetCommsConfig(StrictModel):
     @field_validator("key")
     @classmethod
     def _private_key(cls, v: str | None) -> str | None:
-        if v is not None:
-            try:
-                load_private_key(v)
-            except CommsError as e:
-                raise ValueError(str(e)) from None
-        return v
+        return _loadable_key(load_private_key, v)
 
     @model_validator(mode="after")
     def _one_key(self) -> "NetCommsConfig":
