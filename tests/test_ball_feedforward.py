@@ -1,7 +1,8 @@
 """The ball's velocity fed forward in the velocity loop's frame: a ball seen from an EKF's
 position estimate appears to move with the part of our own velocity error the fixes have not
-pulled out of the position; corrected, it moves with the whole velocity error, which is what a
-velocity loop flying on that estimate must be asked for to keep pace with the ball."""
+pulled out of the position, and with the fixes' own steps; placed in the odometry frame (the
+position the velocity estimate integrates to) it moves with the whole velocity error, which is
+what a velocity loop flying on that estimate must be asked for to keep pace with the ball."""
 
 import numpy as np
 import pytest
@@ -10,10 +11,14 @@ from aircatch.config.models import ESTIMATOR_PRESETS, EstimatorPreset
 from aircatch.errors import InvalidStateError
 from aircatch.guidance.ball_feedforward import BallFeedForward
 from aircatch.messages import VehicleState
+from aircatch.perception.ball_world_filter import BallWorldFilter
 from aircatch.sensors.estimator_errors import EstimatorErrors
 
-CONTROL_DT, GUIDANCE_DT = 0.01, 0.05
+CONTROL_DT, GUIDANCE_DT, CAMERA_DT = 0.01, 0.05, 0.03
+# Exposure to delivery, as the simulated cameras' default.
+LATENCY_S = 0.06
 Q_LEVEL = np.array([1.0, 0.0, 0.0, 0.0])
+CAMERA_COV = np.eye(3) * 0.02 ** 2
 
 
 def _state(t, p, v) -> VehicleState:
@@ -21,50 +26,67 @@ def _state(t, p, v) -> VehicleState:
                         omega_B=np.zeros(3))
 
 
-def _hover_under_gnss_errors(steps: int, seed: int = 3):
-    """A vehicle truly still at the origin, a still ball 4 m ahead, the gnss preset's errors:
-    per guidance step the estimate, and the ball's apparent velocity as a perfect world filter
-    would difference it from camera frames posed on the position estimate."""
+def _fly_still_under_gnss_errors(seconds: float, seed: int = 3):
+    """A vehicle truly still at the origin and a still ball 4 m ahead, under the gnss preset's
+    errors, run as an agent sees it: per guidance step the estimate, and each camera frame
+    (every 30 ms, delivered 60 ms late) the ball placed from the position estimate at its
+    exposure.  Yields ("state", VehicleState, e_v) and ("frame", t_exposure, p_W)."""
     errors = EstimatorErrors(ESTIMATOR_PRESETS[EstimatorPreset.GNSS], CONTROL_DT, np.random.default_rng(seed))
-    per = round(GUIDANCE_DT / CONTROL_DT)
     ball = np.array([4.0, 0.0, 0.0])
-    out, prev_seen = [], None
-    for k in range(steps * per):
+    per_step, per_frame = round(GUIDANCE_DT / CONTROL_DT), round(CAMERA_DT / CONTROL_DT)
+    pending: list[tuple[float, np.ndarray]] = []
+    for k in range(1, round(seconds / CONTROL_DT) + 1):
+        t = k * CONTROL_DT
         e = errors.step()
-        if (k + 1) % per:
+        if k % per_frame == 0:
+            pending.append((t, ball + np.array(e.p_W)))
+        while pending and pending[0][0] + LATENCY_S <= t + 1e-9:
+            yield ("frame",) + pending.pop(0)
+        if k % per_step == 0:
+            yield "state", _state(t, e.p_W, e.v_W), np.array(e.v_W)
+
+
+def test_own_camera_ball_velocity_carries_the_whole_own_velocity_error():
+    ff, world = BallFeedForward(), BallWorldFilter()
+    own_err, world_err = [], []
+    for kind, a, b in _fly_still_under_gnss_errors(300.0):
+        if kind == "frame":
+            world.update(a, b, CAMERA_COV)
+            ff.observe(a, b, CAMERA_COV, np.zeros(3))
             continue
-        t = (k + 1) * CONTROL_DT
-        seen = ball + np.array(e.p_W)  # the camera's offset to the ball, placed from the estimate
-        if prev_seen is not None:
-            out.append((_state(t, e.p_W, e.v_W), (seen - prev_seen) / GUIDANCE_DT, np.array(e.v_W)))
-        prev_seen = seen
-    return out
+        ff.own_state(a)
+        if a.t > 5.0:
+            # A time constant of one step: no low-pass, the filters alone.
+            own_err.append(ff.velocity(a.t, np.zeros(3), GUIDANCE_DT, GUIDANCE_DT) - b)
+            world_err.append(world.estimate(a.t)[1] - b)
+    own, seen = np.sqrt(np.mean(np.square(own_err))), np.sqrt(np.mean(np.square(world_err)))
+    # Placed from the position estimate, the still ball appears to move with the fixes' steps
+    # and misses q/T of the velocity error: over 0.1 m/s per axis with the gnss preset.
+    assert seen > 0.1
+    assert own < 0.5 * seen
 
 
-def test_corrected_ball_velocity_carries_the_whole_own_velocity_error():
-    ff = BallFeedForward()
-    raw_err, corrected_err = [], []
-    for st, v_seen, e_v in _hover_under_gnss_errors(6000):
-        ff.own_state(st)
-        # A time constant of one step: no low-pass, the correction alone.
-        v = ff.velocity(v_seen, GUIDANCE_DT, GUIDANCE_DT)
-        corrected_err.append(v - e_v)
-        raw_err.append(v_seen - e_v)
-    raw, corrected = np.sqrt(np.mean(np.square(raw_err[100:]))), np.sqrt(np.mean(np.square(corrected_err[100:])))
-    # Uncorrected, the ball's apparent velocity misses q/T of the velocity error and carries
-    # the rate at which the fixes move the position: over 0.1 m/s per axis with the gnss preset.
-    assert raw > 0.1
-    assert corrected < 0.1 * raw
-
-
-def test_a_peers_report_is_not_corrected_with_our_own_estimate():
+def test_a_peers_report_is_fed_forward_as_it_came():
     ff = BallFeedForward()
     ff.own_state(_state(0.0, [0, 0, 0], [0, 0, 0]))
     ff.own_state(_state(0.1, [0.01, 0, 0], [0, 0, 0]))  # the position moved 0.1 m/s faster than the velocity says
-    assert ff.correction_rate == pytest.approx([0.1, 0.0, 0.0])
-    v_ball = np.array([1.0, 0.0, 0.0])
-    assert ff.velocity(v_ball, 0.1, 0.1, own_view=False) == pytest.approx([1.0, 0.0, 0.0])
-    assert ff.velocity(v_ball, 0.1, 0.1) == pytest.approx([0.9, 0.0, 0.0])
+    v_report = np.array([1.0, 0.0, 0.0])
+    # No sighting of our own: the world filter's velocity (from the report) is all there is.
+    assert ff.velocity(0.1, v_report, 0.1, 0.1) == pytest.approx([1.0, 0.0, 0.0])
+
+
+def test_a_sighting_after_a_gap_starts_from_the_world_velocity():
+    ff = BallFeedForward()
+    for k in range(41):
+        ff.own_state(_state(0.05 * k, [0, 0, 0], [0, 0, 0]))
+    ff.observe(0.0, np.array([4.0, 0.0, 0.0]), CAMERA_COV, np.zeros(3))
+    ff.observe(0.05, np.array([4.0, 0.0, 0.0]), CAMERA_COV, np.zeros(3))
+    # Two seconds unseen, then seen again where a ball at 1 m/s would be: the filter restarts
+    # from the prior rather than reading 40 m/s of jump off the gap.
+    ff.observe(2.0, np.array([6.0, 0.0, 0.0]), CAMERA_COV, np.array([1.0, 0.0, 0.0]))
+    assert ff.velocity(2.0, np.zeros(3), 0.05, 0.05) == pytest.approx([1.0, 0.0, 0.0], abs=1e-6)
+    # Beyond the restart time without a sighting, the fallback is fed forward.
+    assert ff.velocity(3.5, np.array([0.3, 0.0, 0.0]), 0.05, 0.05) == pytest.approx([0.3, 0.0, 0.0])
 
 
 def test_a_non_finite_own_state_is_refused_by_name():

@@ -587,6 +587,15 @@ class GrabberMissionConfig(StrictModel):
     initial_guess_m: Vec3 | None = None
     # Stand-off behind the ball while tracking with the body camera (m): eq. 3's r_des.
     track_range_m: Pos = 3.5
+    # Against a ball moving faster than path_min_speed_mps the stand-off circles onto the ball's
+    # line of motion, ahead of it or in its wake (guidance/path_alignment.py): sideways at
+    # path_gain (1/s) times the arc to go, at most path_max_mps; the run-in waits until the
+    # line of sight is within path_tolerance_deg of the ball's course.  Under that speed the
+    # course is noise and the grabber stays where it arrived.
+    path_min_speed_mps: Pos = 0.4
+    path_gain: Pos = 0.6
+    path_max_mps: Pos = 1.5
+    path_tolerance_deg: Annotated[Float, Field(gt=0.0, le=90.0)] = 15.0
     # Relative speed at which the ring goes through the ball (m/s): fast enough that the
     # impact pulls the ball off its attachment, slow enough that the basket keeps it.
     closing_speed_mps: Pos = 1.4
@@ -599,6 +608,10 @@ class GrabberMissionConfig(StrictModel):
     align_range_m: Pos = 2.5
     align_tolerance_m: Pos = 0.06
     align_settle_s: Pos = 0.5
+    # Closer than this (m) while lining up, the ball is coming in before the ring is on its
+    # line (a target turning round at its line's end outruns the stand-off's range loop): the
+    # grabber backs off rather than meet it off the line.
+    align_min_range_m: Pos = 1.2
     # Time constant of the low-pass on the ball velocity fed forward (s) ...
     ball_velocity_filter_s: Pos = 1.0
     # ... and in the terminal phase (s), where the end-effector camera sees the ball from a
@@ -635,6 +648,13 @@ class GrabberMissionConfig(StrictModel):
     transit_memory_s: Pos = 20.0
     # The ball may be out of the tracking camera's view this long before the track is given up.
     lost_timeout_s: Pos = 2.5
+
+    @model_validator(mode="after")
+    def _check_align_ranges(self) -> "GrabberMissionConfig":
+        if self.align_min_range_m >= self.align_range_m:
+            raise ValueError(f"align_min_range_m ({self.align_min_range_m}) must be below align_range_m "
+                             f"({self.align_range_m}): the ring is held at the one and backs off inside the other")
+        return self
 
 
 # Physics steps that a motor's first-order lag must span at least (Scenario._check_motors_resolved).

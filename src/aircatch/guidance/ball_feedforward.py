@@ -10,29 +10,49 @@ A ball velocity taken from positions so carries e_v - q/T of our own velocity er
 fixes' motion, where only the full e_v would cancel the velocity error: fed forward, the rest
 (over 0.1 m/s per axis with the ``gnss`` preset) flies the ring off the ball's line.
 
-The difference is observable on board: the rate at which the position estimate moves other than
-by the velocity estimate, dp/dt - v (on ArduPilot both come in LOCAL_POSITION_NED).  Taken off
-the ball's velocity, it leaves v_ball + e_v: the velocity loop, tracking v_ball + e_v on an
-estimate that is e_v off, then flies the vehicle at the ball's true velocity.
+So the ball is placed a second time, in the vehicle's odometry frame: the position that the
+velocity estimate alone integrates to (on ArduPilot both come in LOCAL_POSITION_NED).  Each of
+our own sightings is moved by the offset between the two positions at its exposure, and a
+filter of its own differentiates those places.  Its velocity is v_ball + e_v, free of the
+fixes' steps: the velocity loop, tracking v_ball + e_v on an estimate that is e_v off, then
+flies the vehicle at the ball's true velocity.  (Taking the rate of the offset off the world
+filter's velocity instead leaves the filter's lag between the two: with fixes that step the
+position, 0.2-0.4 m/s of noise across the run-in.)
 """
 
 from __future__ import annotations
+
+from collections import deque
 
 import numpy as np
 
 from aircatch.errors import InvalidStateError
 from aircatch.messages import VehicleState
+from aircatch.perception.ball_world_filter import BallWorldFilter
+
+# How far back the offsets between the position estimate and the odometry are kept (s): a
+# camera's frame reaches the agent its latency after the exposure (60-200 ms).
+_OFFSET_HISTORY_S = 1.0
+# A track of our own unseen this long (s) is started afresh from the world filter's velocity:
+# the odometry-frame filter's own would be coasted from before the gap.
+_RESTART_AFTER_S = 1.0
 
 
 class BallFeedForward:
     """The low-passed ball velocity an agent feeds forward (m/s, world), in its velocity
     loop's frame.  :meth:`own_state` is called once per guidance step with the vehicle's
-    estimate; :meth:`velocity` once per step for each time constant a command uses."""
+    estimate, :meth:`observe` with each of our own cameras' ball positions, :meth:`velocity`
+    once per step for each time constant a command uses."""
 
     def __init__(self) -> None:
         self._prev: VehicleState | None = None
-        # dp/dt - v of the own-state estimate over the last guidance step (m/s, world).
-        self.correction_rate = np.zeros(3)
+        # The position the velocity estimate integrates to (m, world; the first estimate's
+        # place at the start).
+        self._odom: np.ndarray | None = None
+        # (t, position estimate less odometry) per guidance step.
+        self._offsets: deque[tuple[float, np.ndarray]] = deque()
+        # The ball in the odometry frame, from our own cameras only.
+        self.odometry_filter = BallWorldFilter()
         # The low-pass's state per time constant: a phase may blend a slow and a fast one.
         self._lp: dict[float, np.ndarray] = {}
 
@@ -40,21 +60,55 @@ class BallFeedForward:
         if not (np.all(np.isfinite(st.p_W)) and np.all(np.isfinite(st.v_W))):
             raise InvalidStateError(f"own state at t={st.t:.3f} s holds a non-finite position or velocity")
         prev, self._prev = self._prev, st
-        if prev is None or st.t <= prev.t:
+        if self._odom is None:
+            self._odom = np.array(st.p_W, float)
+        elif st.t > prev.t:
+            # Trapezoidal: the position integrates the velocity over the step, not its end value.
+            self._odom = self._odom + 0.5 * (st.v_W + prev.v_W) * (st.t - prev.t)
+        else:
             return
-        dt = st.t - prev.t
-        # Trapezoidal: the position integrates the velocity over the step, not its end value.
-        self.correction_rate = (st.p_W - prev.p_W) / dt - 0.5 * (st.v_W + prev.v_W)
+        self._offsets.append((st.t, np.asarray(st.p_W, float) - self._odom))
+        while self._offsets[0][0] < st.t - _OFFSET_HISTORY_S:
+            self._offsets.popleft()
 
-    def velocity(self, v_ball_W: np.ndarray, tau_s: float, dt: float, own_view: bool = True) -> np.ndarray:
-        """``v_ball_W`` (the world filter's) in the velocity loop's frame when it comes from our
-        own cameras (a peer's report is in the peer's frame, which we cannot correct), through
-        a first-order low-pass of time constant ``tau_s`` stepped by ``dt``.  The range-wise
-        component of a camera's ball velocity carries the lag of the range estimate, which
-        moves with our own motion; fed forward raw it closes a loop that makes the vehicle
-        surge back and forth.  A time constant not used before starts from the ball's
-        velocity through the slowest one in use."""
-        v = np.asarray(v_ball_W, float) - (self.correction_rate if own_view else 0.0)
+    def _offset_at(self, t: float) -> np.ndarray:
+        """The position estimate less the odometry at time t, interpolated between guidance
+        steps (the nearest end outside them)."""
+        newer: tuple[float, np.ndarray] | None = None
+        for tk, ok in reversed(self._offsets):
+            if tk <= t:
+                if newer is None:
+                    return ok
+                t1, o1 = newer
+                return ok + (o1 - ok) * (t - tk) / (t1 - tk)
+            newer = (tk, ok)
+        return self._offsets[0][1]
+
+    def observe(self, t: float, p_W: np.ndarray, cov_p: np.ndarray, v_prior_W: np.ndarray) -> None:
+        """One of our own cameras placed the ball at ``p_W`` (world, from the position
+        estimate) at exposure time t; ``v_prior_W`` starts the filter after a gap."""
+        if not self._offsets:
+            return
+        z = np.asarray(p_W, float) - self._offset_at(t)
+        if self.odometry_filter.age(t) > _RESTART_AFTER_S:
+            self.odometry_filter = BallWorldFilter()
+            self.odometry_filter.update(t, z, cov_p, np.asarray(v_prior_W, float), np.eye(3))
+            return
+        self.odometry_filter.update(t, z, cov_p)
+
+    def velocity(self, t: float, v_fallback_W: np.ndarray, tau_s: float, dt: float,
+                 own_view: bool = True) -> np.ndarray:
+        """The ball's velocity in the velocity loop's frame through a first-order low-pass of
+        time constant ``tau_s`` stepped by ``dt``: the odometry-frame filter's while our own
+        cameras see the ball, else ``v_fallback_W`` (the world filter's, from a peer's report,
+        which is in the peer's frame and cannot be corrected).  The range-wise component of a
+        camera's ball velocity carries the lag of the range estimate, which moves with our own
+        motion; fed forward raw it closes a loop that makes the vehicle surge back and forth.
+        A time constant not used before starts from the ball's velocity through the slowest
+        one in use."""
+        f = self.odometry_filter
+        own = own_view and f.initialised and f.age(t) < _RESTART_AFTER_S
+        v = f.estimate(t)[1] if own else np.asarray(v_fallback_W, float)
         a = min(1.0, dt / tau_s)
         prev = self._lp.get(tau_s)
         if prev is None:

@@ -71,7 +71,10 @@ class Agent:
         for cam in self.cameras.values():
             obs = cam.observe(t)
             if obs is not None:
-                self.perception.ingest(obs)
+                view = self.perception.ingest(obs)
+                if view.seen:
+                    w = self.perception.world
+                    self.ball_ff.observe(obs.t, view.estimate.p_W, view.estimate.cov_W, w.estimate(obs.t)[1])
         if t + 1e-9 >= self._next_guidance:
             if t - self._next_guidance > self.dt:
                 # Behind by more than a step (an onboard clock that starts at the computer's
@@ -114,10 +117,11 @@ class Agent:
         """This UAV keeps its course and the others give way to it (see the separation guard)."""
         return False
 
-    def low_passed_ball_velocity(self, v_W: np.ndarray, tau_s: float, own_view: bool = True) -> np.ndarray:
-        """The ball velocity to feed forward: ``v_W`` (the world filter's) in the velocity
-        loop's frame, low-passed with time constant ``tau_s`` (:mod:`aircatch.guidance.ball_feedforward`)."""
-        return self.ball_ff.velocity(v_W, tau_s, self.dt, own_view)
+    def low_passed_ball_velocity(self, t: float, v_W: np.ndarray, tau_s: float, own_view: bool = True) -> np.ndarray:
+        """The ball velocity to feed forward at time t, in the velocity loop's frame, low-passed
+        with time constant ``tau_s``: our own cameras' while they see the ball, else ``v_W``
+        (the world filter's) (:mod:`aircatch.guidance.ball_feedforward`)."""
+        return self.ball_ff.velocity(t, v_W, tau_s, self.dt, own_view)
 
     def set_state(self, t: float, state: enum.Enum, why: str = "") -> None:
         if state != self.state:

@@ -17,6 +17,7 @@ import numpy as np
 
 from aircatch.errors import AircatchError
 from aircatch.guidance.image_pd import ImageTarget, add_target_velocity, camera_to_heading_frame, image_pd
+from aircatch.guidance.path_alignment import course_bearing_error, orbit_velocity
 from aircatch.guidance.target_switch import TargetSwitch, VisualTarget
 from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, PositionCommand
 from aircatch.mission.agent import Agent, image_target
@@ -259,8 +260,15 @@ class GrabberAgent(Agent):
         # The ball at the image centre: the camera above the ring then looks over the basket,
         # whose ring and claws would hide a ball aimed at the ring's height.
         cmd = image_pd(tgt, K, self.cfg.guidance, self.mc.track_range_m)
-        self.send(add_target_velocity(camera_to_heading_frame(cmd, body.R_WV, st.yaw, t),
-                                      self._ball_velocity(t), st.yaw))
+        v_ball = self._ball_velocity(t)
+        cmd = add_target_velocity(camera_to_heading_frame(cmd, body.R_WV, st.yaw, t), v_ball, st.yaw)
+        path_err = self._path_error(t, st, v_ball)
+        if path_err is not None:
+            v_H = np.array(cmd.v_B, float)
+            v_H[1] += orbit_velocity(path_err, tgt.range_m, self.mc.path_gain, self.mc.path_max_mps)
+            cmd = BodyVelocityCommand(t, v_H, cmd.yaw_rate)
+        self.send(cmd)
+        on_path = path_err is None or abs(path_err) < math.radians(self.mc.path_tolerance_deg)
         settled = target == VisualTarget.BALL and abs(tgt.range_m - self.mc.track_range_m) < 1.0 \
             and abs(tgt.u - K.cx) < 40
         if settled and self._arm_out_since is None:
@@ -268,7 +276,7 @@ class GrabberAgent(Agent):
             self._arm_out_since = t
         # The arm moves the centre of mass: let the autopilot settle on it before lining up.
         arm_ready = self._arm_out_since is not None and t - self._arm_out_since > self._arm_travel_s + 1.0
-        if ee is not None and ee.seen and settled and arm_ready:
+        if ee is not None and ee.seen and settled and on_path and arm_ready:
             self.set_state(t, GrabberState.ALIGN, "end-effector camera on the ball")
 
     def _align(self, t, st, body, ee) -> None:
@@ -284,7 +292,10 @@ class GrabberAgent(Agent):
             self.send(BodyVelocityCommand(t, np.array([c * v[0] + s_ * v[1], -s_ * v[0] + c * v[1], v[2]]), 0.0))
             self._aligned_since = None
             return
-        across = self._terminal(t, st, ee, closing=False)[0]
+        across, along, _ = self._terminal(t, st, ee, closing=False)
+        if along < self.mc.align_min_range_m:
+            self._start_backoff(t, f"ball {along:.2f} m from the ring while lining up")
+            return
         if across > self.mc.align_tolerance_m:
             self._aligned_since = None
         elif self._aligned_since is None:
@@ -336,15 +347,16 @@ class GrabberAgent(Agent):
                 self.send(BodyVelocityCommand(t, self.last_command.v_B, 0.0))
             return
         self._last_ee_range = ee.estimate.range_m
-        speed = self._terminal(t, st, ee, closing=True)[1]
+        speed = self._terminal(t, st, ee, closing=True)[2]
         # When the ball reaches the basket's switch at the speed it is closing at now.
         to_go = max(self._last_ee_range - self._switch_ahead_of_ee_cam, 0.0)
         self._ball_due_t = t + to_go / max(speed, _MIN_CLOSING_MPS)
 
-    def _terminal(self, t, st, ee, closing: bool) -> tuple[float, float]:
+    def _terminal(self, t, st, ee, closing: bool) -> tuple[float, float, float]:
         """Line the ring up with the ball and, when ``closing``, put it through at the closing
-        speed; returns the distance of the ball from the run-in line through the ring (m) and
-        the speed commanded along it relative to the ball (m/s).
+        speed; returns the distance of the ball from the run-in line through the ring (m), its
+        distance ahead of the ring along that line (m) and the speed commanded along it
+        relative to the ball (m/s).
 
         The ball's offset from the ring centre is taken in the world frame, from the
         end-effector camera's range-and-bearing estimate and its pose at the frame, so the
@@ -400,7 +412,7 @@ class GrabberAgent(Agent):
         wmax = math.radians(self.cfg.guidance.max_yaw_rate_deg_s)
         yaw_rate = max(-wmax, min(wmax, math.remainder(math.atan2(b[1], b[0]) - yaw_f, 2 * math.pi)))
         self.send(BodyVelocityCommand(t, v_H, yaw_rate))
-        return float(np.linalg.norm(across)), speed
+        return float(np.linalg.norm(across)), along, speed
 
     def _egress(self, t, st, body, ee) -> None:
         since = t - self._switch_since
@@ -466,8 +478,17 @@ class GrabberAgent(Agent):
         ``tau_s`` (default the tracking filter's)."""
         fresh = self._fresh_estimate(t)
         v = fresh[1] if fresh is not None else np.zeros(3)
-        return self.low_passed_ball_velocity(v, self.mc.ball_velocity_filter_s if tau_s is None else tau_s,
+        return self.low_passed_ball_velocity(t, v, self.mc.ball_velocity_filter_s if tau_s is None else tau_s,
                                              self._own_view(t))
+
+    def _path_error(self, t, st, v_ball: np.ndarray) -> float | None:
+        """The ball's course less our line of sight to it, modulo a half turn (rad), or None
+        while the ball is too slow for its course to mean anything."""
+        est = self._fresh_estimate(t)
+        if est is None or math.hypot(v_ball[0], v_ball[1]) < self.mc.path_min_speed_mps:
+            return None
+        d = est[0] - st.p_W
+        return course_bearing_error(v_ball, math.atan2(d[1], d[0]))
 
     def _own_view(self, t) -> bool:
         """One of our own cameras has seen the ball within the lost time-out."""

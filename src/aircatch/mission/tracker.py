@@ -182,7 +182,7 @@ class TrackerAgent(Agent):
         aim_v = K.cy + K.fy * self.tc.height_above_ball_m / self.tc.standoff_m
         cmd = image_pd(image_target(view), K, self.cfg.guidance, self.tc.standoff_m, aim_px=(K.cx, aim_v))
         w = self.perception.world
-        v_ball = self.low_passed_ball_velocity(w.estimate(t)[1] if w.initialised else np.zeros(3),
+        v_ball = self.low_passed_ball_velocity(t, w.estimate(t)[1] if w.initialised else np.zeros(3),
                                                self.tc.ball_velocity_filter_s)
         self.send(add_target_velocity(camera_to_heading_frame(cmd, view.R_WV, st.yaw, t), v_ball, st.yaw))
 
