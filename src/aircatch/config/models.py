@@ -592,6 +592,10 @@ class GrabberMissionConfig(StrictModel):
     # path_gain (1/s) times the arc to go, at most path_max_mps; the run-in waits until the
     # line of sight is within path_tolerance_deg of the ball's course.  Under that speed the
     # course is noise and the grabber stays where it arrived.
+    # A ball seen closer than this to the body camera while tracking (m) is coming in faster
+    # than the stand-off's range loop backs away (a target turning round at its line's end):
+    # the grabber backs off before it reaches the arm or the propellers.
+    track_min_range_m: Pos = 2.0
     path_min_speed_mps: Pos = 0.4
     path_gain: Pos = 0.6
     path_max_mps: Pos = 1.5
@@ -651,6 +655,9 @@ class GrabberMissionConfig(StrictModel):
 
     @model_validator(mode="after")
     def _check_align_ranges(self) -> "GrabberMissionConfig":
+        if self.track_min_range_m >= self.track_range_m:
+            raise ValueError(f"track_min_range_m ({self.track_min_range_m}) must be below track_range_m "
+                             f"({self.track_range_m}): the ball is held at the one and backed off from inside the other")
         if self.align_min_range_m >= self.align_range_m:
             raise ValueError(f"align_min_range_m ({self.align_min_range_m}) must be below align_range_m "
                              f"({self.align_range_m}): the ring is held at the one and backs off inside the other")

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import enum
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -240,12 +241,17 @@ class GrabberAgent(Agent):
         if body.drone_seen:
             drone_r = body.obs.intrinsics.fx * self.know.drone_width_m / max(body.drone.d, 1.0)
         target = self.switch.update(ball_r, drone_r)
+        coasting = False
+        if ball_r is not None and ball_r < self.mc.track_min_range_m:
+            self._start_backoff(t, f"ball {ball_r:.2f} m from the body camera while tracking")
+            return
         if target == VisualTarget.NONE:
             if t - self._seen_body_t > self.mc.lost_timeout_s:
                 self._lost(t)
                 return
             if body.track is not None and body.estimate is not None:
                 target = VisualTarget.BALL  # coasting: keep guiding on the prediction
+                coasting = True
             else:
                 self.send(BodyVelocityCommand(t, np.zeros(3), 0.0))
                 return
@@ -257,6 +263,11 @@ class GrabberAgent(Agent):
             tgt = ImageTarget(d.u, d.v + below, d.du, d.dv, drone_r, 0.0)
         else:
             tgt = image_target(body)
+            if coasting:
+                # A coasted track's size drifts, and its range with it (a metre in a second):
+                # closed on, it flies the grabber into a ball coming its way.  Hold station on
+                # the fed-forward velocity until the ball is seen again.
+                tgt = replace(tgt, range_m=self.mc.track_range_m, range_rate_mps=0.0)
         # The ball at the image centre: the camera above the ring then looks over the basket,
         # whose ring and claws would hide a ball aimed at the ring's height.
         cmd = image_pd(tgt, K, self.cfg.guidance, self.mc.track_range_m)
