@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from aircatch.config.models import CommsConfig
+from aircatch.errors import ScenarioError
 from aircatch.geometry.pinhole import intrinsics_from_fovy
 from aircatch.geometry.rotations import R_BC_FORWARD
 from aircatch.messages import BallDetection, BallReport, CameraObservation, GrabReport, VehicleState
@@ -121,13 +122,14 @@ def test_waits_for_a_report_then_flies_to_it_and_tracks(make_scenario):
     agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: t > 3.0, ee_visible=lambda t: False)
     _run(agent, veh, 0.0, 1.0)
     assert agent.state == GrabberState.WAIT and veh.flight_mode == FlightMode.DISARMED
-    bus.send(1.0, "tracker", BallReport(1.0, "tracker", np.array([10.0, 0, 6]), np.zeros(3), np.eye(3) * 0.1, 1))
-    t = _run(agent, veh, 1.0, 2.5)
+    bus.send(1.0, "tracker", BallReport(1.0, "tracker", np.array([30.0, 0, 6]), np.zeros(3), np.eye(3) * 0.1, 1))
+    t = _run(agent, veh, 1.0, 2.0)
     assert "takeoff" in _states(agent) and agent.state == GrabberState.TRANSIT
     goal = veh.positions[-1].p_W
-    assert goal[0] == pytest.approx(10.0 - 5.5, abs=0.3)  # stops the stand-off short of the ball
+    assert goal[0] == pytest.approx(30.0 - 5.5, abs=0.3)  # stops the stand-off short of the ball
+    assert not veh.commands
     _run(agent, veh, t, 4.0)
-    assert agent.state == GrabberState.TRACK and veh.commands
+    assert agent.state == GrabberState.TRACK
 
 
 def test_stale_report_does_not_start_the_mission_and_lost_link_times_out(make_scenario):
@@ -241,3 +243,21 @@ def test_guidance_keeps_its_rate_on_a_clock_that_starts_late(make_scenario):
     _run(agent, veh, 5000.0, 5001.0)
     assert 19 <= len(steps) <= 21
     assert min(np.diff(steps)) > 0.04
+
+
+def test_a_ball_closing_inside_the_minimum_range_while_tracking_backs_the_grabber_off(make_scenario):
+    # The stand-off is 3.5 m; a ball seen at 1.5 m is coming in faster than the range loop backs
+    # away (a target turning round at its line's end): back off before it reaches the arm.
+    agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: False,
+                             r_body=lambda t: 1.5, wait=False)
+    _run(agent, veh, 0.0, 3.0)
+    why = [s for _, s in agent.log if s.startswith("backoff")]
+    assert why and "from the body camera while tracking" in why[0]
+    assert agent.attempts == 0
+
+
+def test_minimum_ranges_above_their_setpoints_are_rejected_by_name(make_scenario):
+    with pytest.raises(ScenarioError, match="track_min_range_m"):
+        _grabber(make_scenario, lambda t: False, lambda t: False, track_min_range_m=4.0)
+    with pytest.raises(ScenarioError, match="align_min_range_m"):
+        _grabber(make_scenario, lambda t: False, lambda t: False, align_min_range_m=2.5)

@@ -404,11 +404,14 @@ class GrabberAgent(Agent):
         # All three axes, in the velocity loop's frame (guidance/ball_feedforward.py).  Across
         # the line low-passed less than while tracking: the ball's apparent velocity carries
         # our own velocity error, which the correction across the line alone would leave as an
-        # offset of e_v / align_gain.  Along it as slowly as while tracking: there it carries
-        # the range's lag, and a surge pitches the ring off the line as the ball comes in.
+        # offset of e_v / align_gain.  Along it the lower of the two: the slow one where the
+        # fast one seems to draw away, which is the range's lag while the vehicle closes in (a
+        # surge then pitches the ring off the line as the ball comes in); the fast one where
+        # the ball slows or comes our way, a target turning round at its line's end, which the
+        # slow one would follow a second late and meet at twice the closing speed.
         v_slow = self._ball_velocity(t)
         v_fast = self._ball_velocity(t, self.mc.terminal_velocity_filter_s)
-        v_ball = v_fast + fwd * float((v_slow - v_fast) @ fwd)
+        v_ball = v_fast + fwd * (min(float(v_slow @ fwd), float(v_fast @ fwd)) - float(v_fast @ fwd))
         self._v_fed = v_ball
         # The run-in's speed is ramped up: a step would pitch the vehicle and dip its height
         # just as the ring has to hold the line.
