@@ -1,11 +1,12 @@
 """The grabber's mission: a small explicit state machine (the paper's sections 2.2-2.6).
 
 take-off -> transit to the reported ball -> search if nothing is in view -> track the ball with
-the body camera (eqs. 1-3, stand-off behind it) -> extend the arm -> approach with the
-end-effector camera, driving the ring through the ball at a set closing speed -> the grab switch
+the body camera (eqs. 1-3 at a stand-off, circling onto a moving ball's line of motion:
+guidance/path_alignment.py) -> extend the arm -> line the ring up with the end-effector camera
+-> approach, driving the ring through the ball at a set closing speed -> the grab switch
 confirms -> brake gently, retract, land.  A miss backs off and tries again, up to the configured
 number of attempts or the time limit.  The estimated clearance to the target drone is watched all
-along: too close aborts the attempt.
+along, and the ball coming in inside the stand-off while tracking or lining up: either backs off.
 """
 
 from __future__ import annotations
@@ -488,8 +489,9 @@ class GrabberAgent(Agent):
         self.set_state(t, GrabberState.BACKOFF, why)
 
     def _ball_velocity(self, t, tau_s: float | None = None) -> np.ndarray:
-        """The ball's velocity for feed-forward: the fresh world estimate's, low-passed with
-        ``tau_s`` (default the tracking filter's)."""
+        """The ball's velocity for feed-forward, low-passed with ``tau_s`` (default the
+        tracking filter's): our own cameras' (odometry frame, guidance/ball_feedforward.py)
+        while they see the ball, else the fresh world estimate's."""
         fresh = self._fresh_estimate(t)
         v = fresh[1] if fresh is not None else np.zeros(3)
         return self.low_passed_ball_velocity(t, v, self.mc.ball_velocity_filter_s if tau_s is None else tau_s,
