@@ -26,6 +26,13 @@ def _state(t, p, v) -> VehicleState:
                         omega_B=np.zeros(3))
 
 
+def _world_filter(t, p, v) -> BallWorldFilter:
+    """A world filter holding the ball at p moving at v (m, m/s) at time t."""
+    w = BallWorldFilter()
+    w.update(t, np.asarray(p, float), CAMERA_COV, np.asarray(v, float), np.eye(3) * 0.01)
+    return w
+
+
 def _fly_still_under_gnss_errors(seconds: float, seed: int = 3):
     """A vehicle truly still at the origin and a still ball 4 m ahead, under the gnss preset's
     errors, run as an agent sees it: per guidance step the estimate, and each camera frame
@@ -52,7 +59,7 @@ def test_own_camera_ball_velocity_carries_the_whole_own_velocity_error():
     for kind, a, b in _fly_still_under_gnss_errors(300.0):
         if kind == "frame":
             world.update(a, b, CAMERA_COV)
-            ff.observe(a, b, CAMERA_COV, np.zeros(3))
+            ff.observe(a, b, CAMERA_COV, world)
             continue
         ff.own_state(a)
         if a.t > 5.0:
@@ -79,11 +86,12 @@ def test_a_sighting_after_a_gap_starts_from_the_world_velocity():
     ff = BallFeedForward()
     for k in range(41):
         ff.own_state(_state(0.05 * k, [0, 0, 0], [0, 0, 0]))
-    ff.observe(0.0, np.array([4.0, 0.0, 0.0]), CAMERA_COV, np.zeros(3))
-    ff.observe(0.05, np.array([4.0, 0.0, 0.0]), CAMERA_COV, np.zeros(3))
+    still, moving = _world_filter(0.0, [4.0, 0, 0], [0, 0, 0]), _world_filter(2.0, [6.0, 0, 0], [1.0, 0, 0])
+    ff.observe(0.0, np.array([4.0, 0.0, 0.0]), CAMERA_COV, still)
+    ff.observe(0.05, np.array([4.0, 0.0, 0.0]), CAMERA_COV, still)
     # Two seconds unseen, then seen again where a ball at 1 m/s would be: the filter restarts
-    # from the prior rather than reading 40 m/s of jump off the gap.
-    ff.observe(2.0, np.array([6.0, 0.0, 0.0]), CAMERA_COV, np.array([1.0, 0.0, 0.0]))
+    # from the world filter's velocity rather than reading 40 m/s of jump off the gap.
+    ff.observe(2.0, np.array([6.0, 0.0, 0.0]), CAMERA_COV, moving)
     assert ff.velocity(2.0, np.zeros(3), 0.05, 0.05) == pytest.approx([1.0, 0.0, 0.0], abs=1e-6)
     # Beyond the restart time without a sighting, the fallback is fed forward.
     assert ff.velocity(3.5, np.array([0.3, 0.0, 0.0]), 0.05, 0.05) == pytest.approx([0.3, 0.0, 0.0])

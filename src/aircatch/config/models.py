@@ -587,15 +587,15 @@ class GrabberMissionConfig(StrictModel):
     initial_guess_m: Vec3 | None = None
     # Stand-off behind the ball while tracking with the body camera (m): eq. 3's r_des.
     track_range_m: Pos = 3.5
+    # A ball seen closer than this to the body camera while tracking (m) is coming in faster
+    # than the stand-off's range loop backs away (a target turning round at its line's end):
+    # the grabber backs off before it reaches the arm or the propellers.
+    track_min_range_m: Pos = 2.0
     # Against a ball moving faster than path_min_speed_mps the stand-off circles onto the ball's
     # line of motion, ahead of it or in its wake (guidance/path_alignment.py): sideways at
     # path_gain (1/s) times the arc to go, at most path_max_mps; the run-in waits until the
     # line of sight is within path_tolerance_deg of the ball's course.  Under that speed the
     # course is noise and the grabber stays where it arrived.
-    # A ball seen closer than this to the body camera while tracking (m) is coming in faster
-    # than the stand-off's range loop backs away (a target turning round at its line's end):
-    # the grabber backs off before it reaches the arm or the propellers.
-    track_min_range_m: Pos = 2.0
     path_min_speed_mps: Pos = 0.4
     path_gain: Pos = 0.6
     path_max_mps: Pos = 1.5

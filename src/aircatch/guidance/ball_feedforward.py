@@ -84,15 +84,16 @@ class BallFeedForward:
             newer = (tk, ok)
         return self._offsets[0][1]
 
-    def observe(self, t: float, p_W: np.ndarray, cov_p: np.ndarray, v_prior_W: np.ndarray) -> None:
+    def observe(self, t: float, p_W: np.ndarray, cov_p: np.ndarray, world: BallWorldFilter) -> None:
         """One of our own cameras placed the ball at ``p_W`` (world, from the position
-        estimate) at exposure time t; ``v_prior_W`` starts the filter after a gap."""
+        estimate) at exposure time t; after a gap the filter starts from ``world``'s velocity
+        (the world filter, already updated with this sighting)."""
         if not self._offsets:
             return
         z = np.asarray(p_W, float) - self._offset_at(t)
         if self.odometry_filter.age(t) > _RESTART_AFTER_S:
             self.odometry_filter = BallWorldFilter()
-            self.odometry_filter.update(t, z, cov_p, np.asarray(v_prior_W, float), np.eye(3))
+            self.odometry_filter.update(t, z, cov_p, world.estimate(t)[1], np.eye(3))
             return
         self.odometry_filter.update(t, z, cov_p)
 

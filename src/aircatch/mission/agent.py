@@ -73,8 +73,7 @@ class Agent:
             if obs is not None:
                 view = self.perception.ingest(obs)
                 if view.seen:
-                    w = self.perception.world
-                    self.ball_ff.observe(obs.t, view.estimate.p_W, view.estimate.cov_W, w.estimate(obs.t)[1])
+                    self.ball_ff.observe(obs.t, view.estimate.p_W, view.estimate.cov_W, self.perception.world)
         if t + 1e-9 >= self._next_guidance:
             if t - self._next_guidance > self.dt:
                 # Behind by more than a step (an onboard clock that starts at the computer's

@@ -412,7 +412,8 @@ class GrabberAgent(Agent):
         # slow one would follow a second late and meet at twice the closing speed.
         v_slow = self._ball_velocity(t)
         v_fast = self._ball_velocity(t, self.mc.terminal_velocity_filter_s)
-        v_ball = v_fast + fwd * (min(float(v_slow @ fwd), float(v_fast @ fwd)) - float(v_fast @ fwd))
+        fast_along = float(v_fast @ fwd)
+        v_ball = v_fast + fwd * (min(float(v_slow @ fwd), fast_along) - fast_along)
         self._v_fed = v_ball
         # The run-in's speed is ramped up: a step would pitch the vehicle and dip its height
         # just as the ring has to hold the line.
