@@ -97,6 +97,18 @@ def test_a_sighting_after_a_gap_starts_from_the_world_velocity():
     assert ff.velocity(3.5, np.array([0.3, 0.0, 0.0]), 0.05, 0.05) == pytest.approx([0.3, 0.0, 0.0])
 
 
+def test_asked_twice_in_one_step_the_low_pass_steps_once():
+    # Two guidance decisions in one step read the same velocity: a second call must not take
+    # the low-pass a second step towards the input (it would halve its time constant).
+    ff = BallFeedForward()
+    ff.own_state(_state(0.0, [0, 0, 0], [0, 0, 0]))
+    v = np.array([1.0, 0.0, 0.0])
+    first = ff.velocity(0.05, v, 0.5, 0.05)
+    assert first == pytest.approx([0.1, 0.0, 0.0])
+    assert ff.velocity(0.05, v, 0.5, 0.05) == pytest.approx(first)
+    assert ff.velocity(0.10, v, 0.5, 0.05) == pytest.approx([0.19, 0.0, 0.0])
+
+
 def test_a_non_finite_own_state_is_refused_by_name():
     ff = BallFeedForward()
     with pytest.raises(InvalidStateError, match="non-finite"):

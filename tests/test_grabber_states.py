@@ -261,3 +261,32 @@ def test_minimum_ranges_above_their_setpoints_are_rejected_by_name(make_scenario
         _grabber(make_scenario, lambda t: False, lambda t: False, track_min_range_m=4.0)
     with pytest.raises(ScenarioError, match="align_min_range_m"):
         _grabber(make_scenario, lambda t: False, lambda t: False, align_min_range_m=2.5)
+
+
+def test_no_run_in_on_a_ball_flying_away_from_the_ring_until_it_comes_back(make_scenario):
+    # Lined up behind a ball that recedes at 0.8 m/s: at its line's end it would turn round
+    # into the ring faster than the fed-forward velocity follows, so the grabber holds the
+    # line.  Once the ball has turned and comes back at 0.5 m/s, the run-in starts.
+    def r(t):
+        return 2.8 + 0.8 * min(max(t - 6.0, 0.0), 3.0) - 0.5 * max(t - 9.0, 0.0)
+
+    agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: t < 8.0, ee_visible=lambda t: t > 7.5,
+                             r_body=r, r_ee=r, wait=False)
+    t = _run(agent, veh, 0.0, 9.0)
+    assert agent.state == GrabberState.ALIGN and "approach" not in _states(agent)
+    _run(agent, veh, t, 13.0)
+    start = next(t for t, s in agent.log if s.startswith("approach"))
+    assert 9.0 < start < 13.0
+
+
+def test_no_run_in_on_a_ball_whose_speed_keeps_changing(make_scenario):
+    # A ball surging 0.6 m to and fro the run-in's line (a rod swinging along it, a target
+    # speeding up out of its turn-round): the fed-forward velocity cannot keep up with it, so
+    # the ring is held at the alignment range however well it lines up.
+    def r(t):
+        return 3.0 + 0.6 * math.sin(math.pi * t)
+
+    agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: t < 6.0, ee_visible=lambda t: t > 5.5,
+                             r_body=r, r_ee=r, wait=False, max_receding_mps=100.0)
+    _run(agent, veh, 0.0, 20.0)
+    assert agent.state == GrabberState.ALIGN and "approach" not in _states(agent)

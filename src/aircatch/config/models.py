@@ -605,6 +605,18 @@ class GrabberMissionConfig(StrictModel):
     closing_speed_mps: Pos = 1.4
     # The run-in reaches the closing speed over this time (s).
     closing_ramp_s: Pos = 0.8
+    # A run-in starts only while the ball recedes along it slower than this (m/s).  A ball
+    # flying away from the ring turns round at its line's end unannounced, and the ring, on a
+    # fed-forward velocity half a second behind the turn plus the vehicle's own lag, meets it
+    # at twice the closing speed and knocks it off; a ball coming our way only slows into
+    # the ring when it turns.  From the wake the grabber holds the line and goes in once the
+    # ball has turned round and is coming back.
+    max_receding_mps: NonNeg = 0.3
+    # Nor while the ball's fast and slow velocities (terminal_velocity_filter_s and
+    # ball_velocity_filter_s) differ by more than this (m/s): the ball is speeding up or
+    # slowing down (out of or into a turn-round), and the run-in's fed-forward velocity lags
+    # it; the ring drifts off the line and meets the ball on a claw.
+    steady_ball_mps: Pos = 0.3
     # Gain of the correction across the basket's axis in the terminal phase (1/s).
     align_gain: Pos = 1.5
     # Before the run-in, the ring is held this far (m) behind the ball along its axis until it

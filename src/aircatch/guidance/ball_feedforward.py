@@ -55,6 +55,8 @@ class BallFeedForward:
         self.odometry_filter = BallWorldFilter()
         # The low-pass's state per time constant: a phase may blend a slow and a fast one.
         self._lp: dict[float, np.ndarray] = {}
+        # When each low-pass was last stepped (s): asked twice in one step, it steps once.
+        self._lp_t: dict[float, float] = {}
 
     def own_state(self, st: VehicleState) -> None:
         if not (np.all(np.isfinite(st.p_W)) and np.all(np.isfinite(st.v_W))):
@@ -107,6 +109,8 @@ class BallFeedForward:
         motion; fed forward raw it closes a loop that makes the vehicle surge back and forth.
         A time constant not used before starts from the ball's velocity through the slowest
         one in use."""
+        if self._lp_t.get(tau_s) == t:
+            return self._lp[tau_s]
         f = self.odometry_filter
         own = own_view and f.initialised and f.age(t) < _RESTART_AFTER_S
         v = f.estimate(t)[1] if own else np.asarray(v_fallback_W, float)
@@ -115,4 +119,5 @@ class BallFeedForward:
         if prev is None:
             prev = self._lp[max(self._lp)] if self._lp else np.zeros(3)
         self._lp[tau_s] = (1 - a) * prev + a * v
+        self._lp_t[tau_s] = t
         return self._lp[tau_s]

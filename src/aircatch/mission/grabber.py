@@ -3,7 +3,8 @@
 take-off -> transit to the reported ball -> search if nothing is in view -> track the ball with
 the body camera (eqs. 1-3 at a stand-off, circling onto a moving ball's line of motion:
 guidance/path_alignment.py) -> extend the arm -> line the ring up with the end-effector camera
--> approach, driving the ring through the ball at a set closing speed -> the grab switch
+-> once the ball flies a steady course that does not take it away from the ring, approach,
+driving the ring through the ball at a set closing speed -> the grab switch
 confirms -> brake gently, retract, land.  A miss backs off and tries again, up to the configured
 number of attempts or the time limit.  The estimated clearance to the target drone is watched all
 along, and the ball coming in inside the stand-off while tracking or lining up: either backs off.
@@ -308,7 +309,7 @@ class GrabberAgent(Agent):
         if along < self.mc.align_min_range_m:
             self._start_backoff(t, f"ball {along:.2f} m from the ring while lining up")
             return
-        if across > self.mc.align_tolerance_m:
+        if across > self.mc.align_tolerance_m or not self._ball_steady_or_coming(t, st):
             self._aligned_since = None
         elif self._aligned_since is None:
             self._aligned_since = t
@@ -497,6 +498,15 @@ class GrabberAgent(Agent):
         v = fresh[1] if fresh is not None else np.zeros(3)
         return self.low_passed_ball_velocity(t, v, self.mc.ball_velocity_filter_s if tau_s is None else tau_s,
                                              self._own_view(t))
+
+    def _ball_steady_or_coming(self, t, st) -> bool:
+        """The ball flies a steady course that does not take it away from the ring: a run-in
+        may start (config ``max_receding_mps``, ``steady_ball_mps``)."""
+        v_slow = self._ball_velocity(t)
+        v_fast = self._ball_velocity(t, self.mc.terminal_velocity_filter_s)
+        receding = float(v_slow[0] * math.cos(st.yaw) + v_slow[1] * math.sin(st.yaw))
+        return receding <= self.mc.max_receding_mps and \
+            math.hypot(*(v_fast - v_slow)[:2]) <= self.mc.steady_ball_mps
 
     def _path_error(self, t, st, v_ball: np.ndarray) -> float | None:
         """The ball's course less our line of sight to it, modulo a half turn (rad), or None
