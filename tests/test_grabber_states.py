@@ -66,10 +66,10 @@ class RecordingVehicle(Vehicle):
 
 
 class ScriptedCamera:
-    """Sees the ball at range ``r(t)`` straight ahead while ``visible(t)``."""
+    """Sees the ball at range ``r(t)`` ahead and ``y(t)`` to its left while ``visible(t)``."""
 
-    def __init__(self, name, r, visible):
-        self.name, self.r, self.visible = name, r, visible
+    def __init__(self, name, r, visible, y=lambda t: 0.0):
+        self.name, self.r, self.visible, self.y = name, r, visible, y
         self.next_t = 0.0
 
     def observe(self, t):
@@ -78,14 +78,15 @@ class ScriptedCamera:
         self.next_t += 1 / 30
         dets = ()
         if self.visible(t):
-            d = 2 * K.fy * math.tan(math.asin(0.09 / self.r(t)))
-            dets = (BallDetection(t, K.cx, K.cy, d, 1.0, False, np.eye(2) * 0.25, 0.3),)
+            r, y = self.r(t), self.y(t)
+            d = 2 * K.fy * math.tan(math.asin(0.09 / math.hypot(r, y)))
+            dets = (BallDetection(t, K.cx - K.fx * y / r, K.cy, d, 1.0, False, np.eye(2) * 0.25, 0.3),)
         # The scripted vehicle sits level at the origin facing +x: so does each camera.
         return CameraObservation(t, self.name, dets, K, R_BC_FORWARD, np.zeros(3), R_WB=np.eye(3), p_WB=np.zeros(3))
 
 
 def _grabber(make_scenario, body_visible, ee_visible, r_body=lambda t: 3.5, r_ee=lambda t: 1.5,
-             wait=True, **mission):
+             wait=True, y=lambda t: 0.0, **mission):
     sc = make_scenario(uavs=[{"name": "grabber", "role": "grabber", "manipulator": {},
                               "grabber": {"time_limit_s": 60.0, **mission},
                               "cameras": [{"name": "body", "position_m": [0.1, 0, 0.2]},
@@ -93,7 +94,7 @@ def _grabber(make_scenario, body_visible, ee_visible, r_body=lambda t: 3.5, r_ee
                        comms=CommsConfig(drop_rate=0.0, latency_jitter_s=0.0).model_dump())
     bus = MessageBus(sc.comms, np.random.default_rng(0))
     veh = RecordingVehicle()
-    cams = {"body": ScriptedCamera("body", r_body, body_visible), "ee": ScriptedCamera("ee", r_ee, ee_visible)}
+    cams = {"body": ScriptedCamera("body", r_body, body_visible, y), "ee": ScriptedCamera("ee", r_ee, ee_visible, y)}
     agent = GrabberAgent(sc.uavs[0], veh, cams, bus, KNOW, 20.0, initial_guess_W=np.array([8.0, 0, 6.0]),
                          wait_for_report=wait)
     bus.register("tracker")
@@ -261,6 +262,8 @@ def test_minimum_ranges_above_their_setpoints_are_rejected_by_name(make_scenario
         _grabber(make_scenario, lambda t: False, lambda t: False, track_min_range_m=4.0)
     with pytest.raises(ScenarioError, match="align_min_range_m"):
         _grabber(make_scenario, lambda t: False, lambda t: False, align_min_range_m=2.5)
+    with pytest.raises(ScenarioError, match="path_realign_deg"):
+        _grabber(make_scenario, lambda t: False, lambda t: False, path_realign_deg=10.0)
 
 
 def test_no_run_in_on_a_ball_flying_away_from_the_ring_until_it_comes_back(make_scenario):
@@ -290,3 +293,16 @@ def test_no_run_in_on_a_ball_whose_speed_keeps_changing(make_scenario):
                              r_body=r, r_ee=r, wait=False, max_receding_mps=100.0)
     _run(agent, veh, 0.0, 20.0)
     assert agent.state == GrabberState.ALIGN and "approach" not in _states(agent)
+
+
+def test_lining_up_gives_way_to_circling_when_the_ball_sets_off_across_the_line_of_sight(make_scenario):
+    # Lining up began on a ball too slow for its course to count; it sets off sideways at
+    # 0.8 m/s.  The ring cannot hold a ball crossing its line at that speed: the grabber goes
+    # back to tracking (which circles onto the ball's line) instead of waiting in vain.
+    agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: t < 7.6, ee_visible=lambda t: t > 7.5,
+                             r_body=lambda t: 2.8, r_ee=lambda t: 2.8, y=lambda t: 0.8 * max(t - 7.5, 0.0),
+                             wait=False)
+    _run(agent, veh, 0.0, 9.5)
+    states = _states(agent)
+    assert states[-2:] == ["align", "track_ball"] and "approach" not in states
+    assert "off the line of sight" in agent.log[-1][1]

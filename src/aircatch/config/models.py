@@ -600,6 +600,11 @@ class GrabberMissionConfig(StrictModel):
     path_gain: Pos = 0.6
     path_max_mps: Pos = 1.5
     path_tolerance_deg: Annotated[Float, Field(gt=0.0, le=90.0)] = 15.0
+    # Lining up does not circle: a ball whose course turns more than path_realign_deg off the
+    # line of sight (it was too slow for its course to count when lining up began, or it came
+    # out of a turn-round on another line) crosses the ring's line at its own speed, and the
+    # grabber goes back to tracking to circle onto it.
+    path_realign_deg: Annotated[Float, Field(gt=0.0, le=90.0)] = 30.0
     # Relative speed at which the ring goes through the ball (m/s): fast enough that the
     # impact pulls the ball off its attachment, slow enough that the basket keeps it.
     closing_speed_mps: Pos = 1.4
@@ -670,6 +675,9 @@ class GrabberMissionConfig(StrictModel):
         if self.track_min_range_m >= self.track_range_m:
             raise ValueError(f"track_min_range_m ({self.track_min_range_m}) must be below track_range_m "
                              f"({self.track_range_m}): the ball is held at the one and backed off from inside the other")
+        if self.path_realign_deg < self.path_tolerance_deg:
+            raise ValueError(f"path_realign_deg ({self.path_realign_deg}) must not be below path_tolerance_deg "
+                             f"({self.path_tolerance_deg}): lining up would start and stop on the same course")
         if self.align_min_range_m >= self.align_range_m:
             raise ValueError(f"align_min_range_m ({self.align_min_range_m}) must be below align_range_m "
                              f"({self.align_range_m}): the ring is held at the one and backs off inside the other")

@@ -309,6 +309,11 @@ class GrabberAgent(Agent):
         if along < self.mc.align_min_range_m:
             self._start_backoff(t, f"ball {along:.2f} m from the ring while lining up")
             return
+        path_err = self._path_error(t, st, self._ball_velocity(t))
+        if path_err is not None and abs(path_err) > math.radians(self.mc.path_realign_deg):
+            self.set_state(t, GrabberState.TRACK, f"the ball's course {math.degrees(abs(path_err)):.0f} deg "
+                                                  "off the line of sight")
+            return
         if across > self.mc.align_tolerance_m or not self._ball_steady_or_coming(t, st):
             self._aligned_since = None
         elif self._aligned_since is None:
