@@ -122,6 +122,10 @@ TRACKER = {"name": "t", "role": "tracker", "cameras": [{"name": "tcam"}]}
     ({"uavs": [{**GRABBER, "cameras": [{"name": "body"}]}]}, "mount end_effector"),
     ({"uavs": [{**TRACKER, "cameras": []}]}, "a tracker needs a camera"),
     ({"target": {"airframe": {"motor_time_constant_s": 1e-4}}}, "target.airframe.motor_time_constant_s"),
+    # A gain the control rate cannot resolve: the loop diverges within a step or two.
+    ({"uavs": [{"name": "a", "autopilot": {"rate_rp_p": 1e6}}]}, "uavs.a.autopilot.rate_rp_p"),
+    ({"sim": {"control_rate_hz": 50.0, "air_rate_hz": 10.0, "camera_rate_hz": 25.0},
+      "target": {"autopilot": {"vel_z_p": 60.0}}}, "target.autopilot.vel_z_p"),
     ({"uavs": [GRABBER, {**TRACKER, "tracker": {"report_rate_hz": 0.2}}]}, "uavs.t.tracker.report_rate_hz"),
     ({"uavs": [GRABBER, {**TRACKER, "tracker": {"report_rate_hz": 50.0}}], "comms": {"max_rate_hz": 100.0}},
      "uavs.t.tracker.report_rate_hz"),

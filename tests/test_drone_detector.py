@@ -11,7 +11,8 @@ import pytest
 from aircatch.errors import AircatchError, FrameError
 from aircatch.perception.drone_detector import (DEFAULT_MODEL, DroneDetection, DroneDetector,
                                                 ModelError, bench_drone,
-                                                decode_outputs, evaluate_drone, letterbox, nms)
+                                                decode_outputs, evaluate_drone, letterbox, nms,
+                                                sidecar_architecture)
 from aircatch.perception.yolo_dataset import DatasetError
 
 REAL_VAL = Path("/work/shared/data/drones-real/val")
@@ -256,3 +257,18 @@ def test_packaged_model_finds_real_drones(detector):
         per_image.append((boxes, scores, s.boxes_xyxy(img.shape[1], img.shape[0])))
     m = evaluate_detections(per_image, 0.5, detector.score_threshold)
     assert m.recall >= 0.6 and m.precision >= 0.6
+
+
+def test_the_architecture_training_starts_from_is_read_from_the_sidecar_and_checked(tmp_path):
+    arch = sidecar_architecture(DEFAULT_MODEL)
+    assert arch == {"widths": (16, 32, 64, 128, 192), "blocks": (0, 1, 1, 2, 2), "neck": 96, "neck8": 64}
+    meta = json.loads(DEFAULT_MODEL.with_suffix(".json").read_text())
+    broken = [({k: v for k, v in meta.items() if k != "architecture"}, "no 'architecture'"),
+              ({**meta, "architecture": {**meta["architecture"], "widths": "16,32"}}, "architecture.widths"),
+              ({**meta, "architecture": {**meta["architecture"], "neck": -4}}, "architecture.neck"),
+              ({**meta, "architecture": {**meta["architecture"], "blocks": [0, 1]}}, "architecture.blocks")]
+    for k, (bad, match) in enumerate(broken):
+        model = tmp_path / f"m{k}.onnx"
+        model.with_suffix(".json").write_text(json.dumps(bad))
+        with pytest.raises(ModelError, match=match):
+            sidecar_architecture(model)

@@ -686,6 +686,11 @@ class GrabberMissionConfig(StrictModel):
 
 # Physics steps that a motor's first-order lag must span at least (Scenario._check_motors_resolved).
 _STEPS_PER_MOTOR_LAG = 3
+# The autopilot's proportional gains (1/s) of its first-order loops, each times the control period
+# below this (Scenario._check_gains_resolved): a discrete loop k x = -x dt overshoots in one step
+# from k dt = 1 and diverges from 2.
+_AUTOPILOT_P_GAINS = ("pos_xy_p", "vel_xy_p", "pos_z_p", "vel_z_p", "angle_p", "yaw_p", "rate_rp_p", "rate_yaw_p")
+_MAX_GAIN_TIMES_PERIOD = 1.0
 
 # Height of a tracker's search above the target drone's highest (m): the two airframes' half
 # spans (0.64 m) plus two GNSS height errors of each (0.5 m sigma, gnss preset).
@@ -1059,8 +1064,22 @@ class Scenario(StrictModel):
             self._check_target_in_arena(None)
         self._check_tracker_above_target()
         self._check_motors_resolved()
+        self._check_gains_resolved()
         self._check_message_rates()
         return self
+
+    def _check_gains_resolved(self) -> None:
+        """Each proportional gain of the autopilot's cascade is resolved by the control rate."""
+        period = 1.0 / self.sim.control_rate_hz
+        pilots = [(f"uavs.{u.name}", u.autopilot) for u in self.uavs] + [("target", self.target.autopilot)]
+        for where, ap in pilots:
+            for name in _AUTOPILOT_P_GAINS:
+                k = getattr(ap, name)
+                if k * period >= _MAX_GAIN_TIMES_PERIOD:
+                    raise ValueError(
+                        f"{where}.autopilot.{name} ({k}) times the control period must stay below "
+                        f"{_MAX_GAIN_TIMES_PERIOD}: at sim.control_rate_hz {self.sim.control_rate_hz} Hz "
+                        f"it may be at most {_MAX_GAIN_TIMES_PERIOD * self.sim.control_rate_hz:g}")
 
     def _check_motors_resolved(self) -> None:
         """Each motor's lag spans a few physics steps: MuJoCo's Euler step of a first-order lag

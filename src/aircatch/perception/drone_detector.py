@@ -236,6 +236,39 @@ def load_sidecar(model_path: Path) -> dict:
     return meta
 
 
+def sidecar_architecture(model_path: Path) -> dict:
+    """The network's shape as the sidecar of an exported model records it: DroneNet's keyword
+    arguments (``widths``, ``blocks``, ``neck``, ``neck8``), each checked, for training to start
+    from that model.  A two-level model's sidecar has no ``neck8``: it is left out."""
+    path = model_path.with_suffix(".json")
+    arch = load_sidecar(model_path).get("architecture")
+    if not isinstance(arch, dict):
+        raise ModelError(f"model sidecar {path} has no 'architecture' object")
+
+    def positive_ints(key: str, allow_zero: bool = False) -> tuple[int, ...]:
+        v = arch.get(key)
+        lo = 0 if allow_zero else 1
+        if not isinstance(v, list) or not v or not all(type(x) is int and x >= lo for x in v):
+            raise ModelError(f"model sidecar {path}: architecture.{key} must be a list of integers >= {lo}, "
+                             f"not {v!r}")
+        return tuple(v)
+
+    def positive_int(key: str) -> int:
+        v = arch.get(key)
+        if type(v) is not int or v < 1:
+            raise ModelError(f"model sidecar {path}: architecture.{key} must be an integer >= 1, not {v!r}")
+        return v
+
+    out = {"widths": positive_ints("widths"), "blocks": positive_ints("blocks", allow_zero=True),
+           "neck": positive_int("neck")}
+    if len(out["blocks"]) != len(out["widths"]):
+        raise ModelError(f"model sidecar {path}: architecture.blocks has {len(out['blocks'])} entries "
+                         f"for {len(out['widths'])} widths")
+    if "neck8" in arch:
+        out["neck8"] = positive_int("neck8")
+    return out
+
+
 class DroneDetector:
     """Detect drones in RGB frames with the packaged (or a given) ONNX model.
 

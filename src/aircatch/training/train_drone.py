@@ -57,7 +57,8 @@ import torch
 import torch.nn.functional as F
 
 from aircatch.perception.detection_metrics import DetectionMetrics, evaluate_detections
-from aircatch.perception.drone_detector import (PAD_VALUE, decode_outputs, letterbox, nms)
+from aircatch.perception.drone_detector import (PAD_VALUE, ModelError, decode_outputs, letterbox, nms,
+                                                sidecar_architecture)
 from aircatch.perception.yolo_dataset import DecodeCount, iter_decoded, read_yolo_folder
 from aircatch.training.drone_net import STRIDES, DroneNet
 from aircatch.training.onnx_init import init_from_onnx
@@ -453,10 +454,12 @@ def main(argv: list[str] | None = None) -> int:
         model.load_state_dict(ckpt["model"])
         log(f"weights initialised from {args.init}")
     elif args.init_onnx:
-        arch = json.loads(Path(args.init_onnx).with_suffix(".json").read_text())["architecture"]
+        try:
+            arch = sidecar_architecture(Path(args.init_onnx))
+        except ModelError as e:
+            raise SystemExit(str(e)) from None
         # A two-level model's sidecar has no neck8: its missing stride-8 head gets the default.
-        model = DroneNet(widths=tuple(arch["widths"]), blocks=tuple(arch["blocks"]),
-                         neck=arch["neck"], neck8=arch.get("neck8", 64))
+        model = DroneNet(**{"neck8": 64, **arch})
         calib = to_batch([aug.sample(int(k))[0] for k in rng.integers(0, len(data), 32)])
         names = init_from_onnx(model, args.init_onnx, calib)
         log(f"{len(names)} convolutions initialised from {args.init_onnx}")
