@@ -509,8 +509,7 @@ class GrabberAgent(Agent):
         may start (config ``max_receding_mps``, ``steady_ball_mps``)."""
         v_slow = self._ball_velocity(t)
         v_fast = self._ball_velocity(t, self.mc.terminal_velocity_filter_s)
-        receding = float(v_slow[0] * math.cos(st.yaw) + v_slow[1] * math.sin(st.yaw))
-        return receding <= self.mc.max_receding_mps and \
+        return self._heading_speed(st, v_slow) <= self.mc.max_receding_mps and \
             math.hypot(*(v_fast - v_slow)[:2]) <= self.mc.steady_ball_mps
 
     def _path_error(self, t, st, v_ball: np.ndarray) -> float | None:

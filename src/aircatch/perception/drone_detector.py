@@ -245,9 +245,8 @@ def sidecar_architecture(model_path: Path) -> dict:
     if not isinstance(arch, dict):
         raise ModelError(f"model sidecar {path} has no 'architecture' object")
 
-    def positive_ints(key: str, allow_zero: bool = False) -> tuple[int, ...]:
+    def int_list(key: str, lo: int) -> tuple[int, ...]:
         v = arch.get(key)
-        lo = 0 if allow_zero else 1
         if not isinstance(v, list) or not v or not all(type(x) is int and x >= lo for x in v):
             raise ModelError(f"model sidecar {path}: architecture.{key} must be a list of integers >= {lo}, "
                              f"not {v!r}")
@@ -259,7 +258,7 @@ def sidecar_architecture(model_path: Path) -> dict:
             raise ModelError(f"model sidecar {path}: architecture.{key} must be an integer >= 1, not {v!r}")
         return v
 
-    out = {"widths": positive_ints("widths"), "blocks": positive_ints("blocks", allow_zero=True),
+    out = {"widths": int_list("widths", 1), "blocks": int_list("blocks", 0),
            "neck": positive_int("neck")}
     if len(out["blocks"]) != len(out["widths"]):
         raise ModelError(f"model sidecar {path}: architecture.blocks has {len(out['blocks'])} entries "
