@@ -101,6 +101,35 @@ def test_bodies_have_independent_turbulence(long_run):
     assert abs(rho) < 0.1
 
 
+def test_nearby_bodies_fly_in_the_same_eddies_and_distant_ones_do_not():
+    # Three bodies at 10 m: two 2 m apart, one 2 km away; 400 s at 10 Hz, flying at 16 m/s.
+    dt, steps = 0.1, 4000
+    field = WindField(turbulence_only(), 3, dt, np.random.default_rng(11))
+    p = np.array([[0.0, 0.0, 10.0], [2.0, 0.0, 10.0], [2000.0, 0.0, 10.0]])
+    h, v = np.full(3, 10.0), np.full(3, AIRSPEED)
+    uvw = to_wind_axes(np.array([field.step(h, v, p) for _ in range(steps)], dtype=np.float64))
+    L_u, L_w, sigma_u, sigma_w = mil_f_8785c(10.0)
+
+    def rho(a, b, axis):
+        x, y = uvw[:, a, axis] - uvw[:, a, axis].mean(), uvw[:, b, axis] - uvw[:, b, axis].mean()
+        return float((x * y).mean() / (x.std() * y.std()))
+    # The Dryden correlation exp(-d / L) at 2 m: 0.96 along and across the wind, 0.81 vertically.
+    assert rho(0, 1, 0) == pytest.approx(math.exp(-2.0 / L_u), abs=0.05)
+    assert rho(0, 1, 1) == pytest.approx(math.exp(-2.0 / L_u), abs=0.05)
+    assert rho(0, 1, 2) == pytest.approx(math.exp(-2.0 / L_w), abs=0.05)
+    assert abs(rho(0, 2, 0)) < 0.2 and abs(rho(1, 2, 2)) < 0.2
+    # Each body's own intensity is that of MIL-F-8785C still.
+    np.testing.assert_allclose(uvw[:, 0].std(axis=0), [sigma_u, sigma_u, sigma_w], rtol=0.2)
+
+
+def test_positions_of_the_wrong_shape_or_not_finite_are_refused():
+    field = WindField(turbulence_only(), 2, DT, np.random.default_rng(1))
+    with pytest.raises(ValueError, match="positions_m"):
+        field.step(np.full(2, 10.0), np.full(2, AIRSPEED), np.zeros((3, 3)))
+    with pytest.raises(InvalidStateError, match="positions_m"):
+        field.step(np.full(2, 10.0), np.full(2, AIRSPEED), np.array([[0.0, 0.0, 1.0], [np.nan, 0.0, 1.0]]))
+
+
 def test_turbulence_variance_does_not_depend_on_the_time_step():
     # A coarse step still gives the right intensity: the discretisation is exact, not Euler.
     n, dt = 20, 0.2

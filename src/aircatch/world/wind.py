@@ -3,8 +3,10 @@
 All velocities are air velocities in the world frame (ENU, z up, m/s).  The mean wind is uniform
 and horizontal (no shear model: the scenario gives one speed for the whole arena).  Turbulence is
 the MIL-F-8785C low-altitude Dryden model [1]_ in the form of MathWorks' Dryden blocks [2]_, one
-independent stream per body; gusts are MIL-F-8785C "1 - cosine" gusts [1]_ shared by the whole
-arena, because a gust is a large-scale structure that every body meets at about the same time.
+stream per body, the streams correlated by the bodies' separation (a grabber 2.5 m from the ball
+flies in nearly the same eddies: at 8 m height Lu is 55 m); gusts are MIL-F-8785C "1 - cosine"
+gusts [1]_ shared by the whole arena, because a gust is a large-scale structure that every body
+meets at about the same time.
 
 Turbulence axes follow [2]_ at low altitude: u along the mean wind direction, v horizontal and
 perpendicular to it, w vertical.  We take v to the left of u and w up, so that (u, v, w) is
@@ -50,6 +52,8 @@ MIN_AIRSPEED_MPS = 1.0
 RETUNE_TOLERANCE = 0.02
 
 _SQRT3_2 = math.sqrt(3.0) / 2.0
+# Added to the diagonal of the bodies' correlation matrix before its Cholesky factor is taken.
+_CORRELATION_JITTER = 1e-9
 
 
 class DrydenScales(NamedTuple):
@@ -100,6 +104,17 @@ def dryden_scales(altitude_m: np.ndarray, w20_mps: float) -> DrydenScales:
     return DrydenScales(length_m=length, sigma_mps=sigma)
 
 
+def _check_positions(p, n: int) -> np.ndarray | None:
+    if p is None:
+        return None
+    p = np.asarray(p, dtype=float)
+    if p.shape != (n, 3):
+        raise ValueError(f"positions_m must have shape ({n}, 3), got {p.shape}")
+    if not math.isfinite(np.add.reduce(p, axis=None)):
+        raise InvalidStateError(f"wind: positions_m must be finite, got {p.tolist()}")
+    return p
+
+
 def _check_inputs(altitude_m: np.ndarray, airspeed_mps: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     h = np.asarray(altitude_m, dtype=float)
     v = np.asarray(airspeed_mps, dtype=float)
@@ -118,7 +133,7 @@ def _check_inputs(altitude_m: np.ndarray, airspeed_mps: np.ndarray, n: int) -> t
 
 
 class DrydenTurbulence:
-    """Dryden turbulence for ``n_bodies`` independent bodies, sampled exactly at ``dt``.
+    """Dryden turbulence for ``n_bodies`` bodies, sampled exactly at ``dt``.
 
     Each axis is white noise shaped by the transfer functions of [2]_ (T = L / V)::
 
@@ -139,6 +154,14 @@ class DrydenTurbulence:
     those of [1]_: exp(-tau/T) for u and (1 - tau/(2T)) exp(-tau/T) for v and w.  The states
     start drawn from the stationary distribution, so there is no transient.
 
+    Bodies at positions ``p`` (given to :meth:`step`) share their eddies: the white noise driving
+    each axis, and the states it starts from, are correlated between bodies i and j by
+    exp(-|p_i - p_j| / L), L the mean of their scale lengths for that axis.  That is the Dryden
+    longitudinal correlation at a separation along the wind [1]_, taken for any separation (an
+    exponential kernel, positive definite in three dimensions); each body's own statistics are
+    unchanged, and with equal time scales the bodies' outputs correlate as their noise does.
+    Without positions the streams are independent.
+
     The airspeed used is V = max(airspeed, ``min_airspeed_mps``).  Per Taylor's frozen-turbulence
     hypothesis the time scale is L over the speed of the body through the air; the floor keeps a
     body that is still relative to the air from seeing a frozen field (see `WindField` for the
@@ -149,7 +172,7 @@ class DrydenTurbulence:
     cfg : TurbulenceConfig
         ``w20_mps``, the wind speed at 20 ft, sets the intensities.
     n_bodies : int
-        Number of independent turbulence streams.
+        Number of turbulence streams, one per body.
     dt : float
         Sample time (s).
     direction_rad : float
@@ -186,12 +209,16 @@ class DrydenTurbulence:
         self._floor = np.concatenate([np.full(self._n, MIN_ALTITUDE_M), np.full(self._n, min_airspeed_mps)])
         self._ceil = np.concatenate([np.full(self._n, MAX_ALTITUDE_M), np.full(self._n, np.inf)])
         self._x = np.empty(2 * self._n)
+        self._length = np.ones((self._n, 3))
+        # The initial states are correlated once, at the first step given positions.
+        self._start_correlated = False
 
     @property
     def n_bodies(self) -> int:
         return self._n
 
-    def step(self, altitude_m: np.ndarray, airspeed_mps: np.ndarray) -> np.ndarray:
+    def step(self, altitude_m: np.ndarray, airspeed_mps: np.ndarray,
+             positions_m: np.ndarray | None = None) -> np.ndarray:
         """Advance by ``dt`` and return each body's turbulence velocity at the new time.
 
         Parameters
@@ -200,6 +227,8 @@ class DrydenTurbulence:
             Height of each body above ground (m).
         airspeed_mps : np.ndarray, shape (n,)
             Speed of each body relative to the mean wind (m/s, >= 0).
+        positions_m : np.ndarray, shape (n, 3), optional
+            Where the bodies are (m): their streams are correlated by separation.
 
         Returns
         -------
@@ -214,9 +243,9 @@ class DrydenTurbulence:
             If an input is not finite or an airspeed is negative.
         """
         h, v = _check_inputs(altitude_m, airspeed_mps, self._n)
-        return self._advance(h, v)
+        return self._advance(h, v, _check_positions(positions_m, self._n))
 
-    def _advance(self, h: np.ndarray, v: np.ndarray) -> np.ndarray:
+    def _advance(self, h: np.ndarray, v: np.ndarray, p: np.ndarray | None = None) -> np.ndarray:
         n, x = self._n, self._x
         x[:n] = h
         x[n:] = v
@@ -225,13 +254,38 @@ class DrydenTurbulence:
         if (x < self._lo).any() or (x > self._hi).any():
             self._retune(x[:n].copy(), x[n:].copy())
         self._y[:, 5:] = self._rng.standard_normal((n, 5, 1))
+        if p is not None and n > 1:
+            chol = self._separation_cholesky(p)
+            if not self._start_correlated:
+                self._start_correlated = True
+                self._correlate(chol, self._y[:, :5, 0])
+            self._correlate(chol, self._y[:, 5:, 0])
         out = np.matmul(self._M, self._y)
         self._y[:, :5] = out[:, :5]
         return out[:, 5:, 0]
 
+    def _separation_cholesky(self, p: np.ndarray) -> np.ndarray:
+        """(3, n, n): per axis (u, v, w), the Cholesky factor of exp(-|p_i - p_j| / L_ij)."""
+        d = np.sqrt(((p[:, None, :] - p[None, :, :]) ** 2).sum(axis=2))
+        L = self._length.T
+        L_ij = 0.5 * (L[:, :, None] + L[:, None, :])
+        # Bodies never share a point (they would be in contact); the jitter keeps the factor
+        # defined for two placed a hair apart.
+        C = np.exp(-d[None] / L_ij) + _CORRELATION_JITTER * np.eye(self._n)
+        return np.linalg.cholesky(C)
+
+    @staticmethod
+    def _correlate(chol: np.ndarray, z: np.ndarray) -> None:
+        """Mix ``z`` (n, 5: the u, v1, v2, w1, w2 channels, each independent across bodies) in
+        place so that each axis's channels correlate across bodies as ``chol`` says."""
+        z[:, 0] = chol[0] @ z[:, 0]
+        z[:, 1:3] = chol[1] @ z[:, 1:3]
+        z[:, 3:5] = chol[2] @ z[:, 3:5]
+
     def _retune(self, h: np.ndarray, v: np.ndarray) -> None:
         n = self._n
         scales = dryden_scales(h, self._w20)
+        self._length = scales.length_m
         theta = v[:, None] * self._dt / scales.length_m                   # (n, 3)
         e = np.exp(-theta)
         M = self._M
@@ -387,7 +441,8 @@ class WindField:
         """Time of the last value returned by `step` (s); 0 before the first step."""
         return self._k * self._dt
 
-    def step(self, altitude_m: np.ndarray, airspeed_mps: np.ndarray) -> np.ndarray:
+    def step(self, altitude_m: np.ndarray, airspeed_mps: np.ndarray,
+             positions_m: np.ndarray | None = None) -> np.ndarray:
         """Advance by ``dt`` and return each body's air velocity at the new time.
 
         Parameters
@@ -396,6 +451,9 @@ class WindField:
             Height of each body above ground (m).
         airspeed_mps : np.ndarray, shape (n,)
             Speed of each body relative to the mean wind, ``|v_W - mean_W|`` (m/s, >= 0).
+        positions_m : np.ndarray, shape (n, 3), optional
+            The bodies' positions (m): their turbulence is correlated by separation
+            (:class:`DrydenTurbulence`); independent without.
 
         Returns
         -------
@@ -411,8 +469,9 @@ class WindField:
             If an input is not finite or an airspeed is negative.
         """
         h, v = _check_inputs(altitude_m, airspeed_mps, self._n)
+        p = _check_positions(positions_m, self._n)
         self._k += 1
         base = self._mean_W if self._gusts is None else self._mean_W + self._gusts.step()
         if self._turbulence is None:
             return np.tile(base, (self._n, 1))
-        return self._turbulence._advance(h, v) + base
+        return self._turbulence._advance(h, v, p) + base

@@ -133,6 +133,7 @@ class World:
             self._free[BALL][1], self._free[BALL][2], aero.sphere_drag_constant(rod.ball_drag_cd, rod.ball_diameter_m),
             self._rod_body, aero.rod_drag_constant(rod.rod_drag_cd, 2 * rod.rod_radius_m, rod.rod_length_m))
         self._air_alt = np.empty(len(frames))
+        self._air_bodies = np.array([self._free[n][2] for n in frames], dtype=np.intc)
         self._air_speed = np.empty(len(frames))
 
         self.events: list[Event] = []
@@ -398,7 +399,7 @@ class World:
     def _apply_air(self) -> None:
         loads = self._air_loads
         loads.turbulence_inputs(self._wind.mean_W, self._air_alt, self._air_speed)
-        self._air_W = self._wind.step(self._air_alt, self._air_speed)
+        self._air_W = self._wind.step(self._air_alt, self._air_speed, self.data.xpos[self._air_bodies])
         mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, self._rod_body,
                                  self._rod_vel, 0)
         loads.apply(self._air_W, self._rod_vel)
