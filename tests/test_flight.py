@@ -111,6 +111,25 @@ def test_position_target_is_reached_and_land_disarms(make_scenario):
     assert len(touchdown) == 1 and touchdown[0].subject == "grabber"
 
 
+def test_with_a_gnss_estimate_land_disarms_soon_after_touchdown_and_not_before(make_scenario):
+    """The land detector keys on the throttle at its lower limit, as ArduCopter's does: the
+    estimate's vertical velocity wandering on the ground must not keep the motors running (a
+    vehicle fighting the ground tips over), and a steady descent in the air is not a landing.
+    Eight seeds: a detector on the climb rate alone waited 6 s on one of them."""
+    uav = make_scenario().uavs[0].model_dump(mode="json")
+    uav["sensors"]["estimator"] = {"preset": "gnss"}
+    for seed in range(8):
+        sim, g = _airborne(make_scenario(uavs=[uav], seed=seed), altitude=6.0)
+        g.land()
+        landed_at = []
+        sim.run_for(17.0, lambda s: landed_at.append(s.t) if g.mode() == FlightMode.LANDED
+                    and not landed_at else None)
+        touchdown = [e.t for e in sim.world.events if e.kind == EventKind.GROUND_CONTACT]
+        assert touchdown and landed_at, (seed, touchdown, g.mode())
+        assert touchdown[0] < landed_at[0] < touchdown[0] + 2.0, (seed, touchdown, landed_at)
+        assert not g.state().armed
+
+
 def test_a_distant_position_target_is_flown_to_without_overshoot(make_scenario):
     """Like AC_PosControl, the vehicle slows in time for a point 20 m away: it passes it by at
     most half a metre (a transit that overshoots flies into what it was told to stop short of)."""

@@ -11,14 +11,24 @@ from __future__ import annotations
 import math
 
 from aircatch.config.models import AirframeConfig, AutopilotConfig
-from aircatch.control.multirotor import ControlTarget, MultirotorController
+from aircatch.control.multirotor import G, ControlTarget, MultirotorController
 from aircatch.errors import InvalidStateError
 from aircatch.geometry.rotations import wrap_angle
 from aircatch.messages import BodyVelocityCommand, PositionCommand
 from aircatch.vehicle.interface import FlightMode
 
-# ArduCopter's land detector: descending commanded, no climb for this long.
+# ArduCopter's land detector (ArduCopter/land_detector.cpp, config.h): landed once, for
+# LAND_DETECTOR_TRIGGER_SEC, the motors sit at their lower limit while the estimated vertical speed
+# stays under LAND_DETECTOR_VEL_Z_MAX.  Keying on the throttle rather than on the climb rate alone
+# matters with a GNSS-grade estimate: on the ground its vertical velocity wanders by +-0.2 m/s, so
+# a "no climb" test keeps restarting while the vehicle stands on its legs fighting the ground.
 _LAND_DETECT_S = 1.0
+_LAND_VEL_Z_MAX_MPS = 1.0
+# "Lower limit" as a share of the vehicle's weight: in a steady descent the collective carries the
+# weight, and a second below 80 % of it in the air would have the vehicle sinking faster than
+# LAND_DETECTOR_VEL_Z_MAX (2 m/s^2 for 1 s); standing on the ground it falls to 55-75 %, the
+# descent-rate loop winding the throttle down against the legs.
+_LAND_THROTTLE_SHARE = 0.8
 
 
 class Autopilot:
@@ -48,6 +58,7 @@ class Autopilot:
         self._takeoff_alt = 0.0
         self._land_timer = 0.0
         self._t = 0.0
+        self._land_thrust_n = _LAND_THROTTLE_SHARE * airframe.mass_kg * G
 
     # ----------------------------------------------------------------------------- commands
     def arm_and_takeoff(self, t: float, p, yaw: float, altitude_m: float) -> None:
@@ -135,13 +146,16 @@ class Autopilot:
             target = ControlTarget((0.0, 0.0, climb), self._yaw_target, (pt[0], pt[1], p[2]))
         elif mode is _LAND:
             target = ControlTarget((0.0, 0.0, -self.cfg.land_speed_mps), self._yaw_target)
-            if v[2] > -0.1 * self.cfg.land_speed_mps:
+            thrusts = self.ctrl.update(target, p, v, R, omega)
+            if (abs(v[2]) < _LAND_VEL_Z_MAX_MPS
+                    and thrusts[0] + thrusts[1] + thrusts[2] + thrusts[3] < self._land_thrust_n):
                 self._land_timer += self.dt
             else:
                 self._land_timer = 0.0
             if self._land_timer > _LAND_DETECT_S:
                 self.mode = FlightMode.LANDED
                 return _IDLE
+            return thrusts
         else:
             target = ControlTarget((0.0, 0.0, 0.0), self._yaw_target, self._p_target)
         return self.ctrl.update(target, p, v, R, omega)
