@@ -133,6 +133,24 @@ def test_waits_for_a_report_then_flies_to_it_and_tracks(make_scenario):
     assert agent.state == GrabberState.TRACK
 
 
+def test_a_ball_long_out_of_sight_is_looked_for_near_where_it_was_and_at_its_height(make_scenario):
+    """The last estimate says the ball sinks and flies off at 3.5 m/s: flying after it for the
+    whole transit memory sent a grabber tens of metres away and into the ground."""
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: False, ee_visible=lambda t: False)
+    p0, v0 = np.array([20.0, 0.0, 6.5]), np.array([-3.5, -0.6, -3.6])
+    bus.send(1.0, "tracker", BallReport(1.0, "tracker", p0, v0, np.eye(3) * 0.01, 1))
+    _run(agent, veh, 1.0, 16.0)
+    goals = [c.p_W for c in veh.positions if c.t > 1.0 + agent.mc.stale_report_s]
+    assert goals
+    stale = agent.mc.stale_report_s
+    ahead = p0[:2] + v0[:2] * stale
+    for goal in goals:
+        # Level, at the ball's last height less the body camera's (which transit aims at) ...
+        assert goal[2] == pytest.approx(p0[2] - agent.body_cam_height, abs=1e-6)
+        # ... and no further along its last velocity than a report stays fresh.
+        assert np.hypot(*(goal[:2] - ahead)) <= agent.mc.track_range_m + 2.0 + 1e-6
+
+
 def test_stale_report_does_not_start_the_mission_and_lost_link_times_out(make_scenario):
     agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: False, ee_visible=lambda t: False,
                                time_limit_s=20.0)

@@ -710,6 +710,11 @@ class TrackerMissionConfig(StrictModel):
     # altitude band (m).
     takeoff_altitude_m: Pos = 12.0
     height_above_ball_m: NonNeg = 3.0
+    # The image aim holds that height only at the stand-off: closer in, the ball sits lower in
+    # the image and the aim pulls the tracker down with it.  Whatever the image asks, the
+    # tracker stays this far above the target drone (the ball's estimated height plus the rod's
+    # length), over the drone's and its own half-heights and the estimate's decimetres (m).
+    min_height_above_drone_m: Pos = 1.0
     # Stand-off at which the tracker keeps the ball in view (m).
     standoff_m: Pos = 8.0
     # Ball reports to the grabber (Hz).

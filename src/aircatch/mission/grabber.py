@@ -190,7 +190,7 @@ class GrabberAgent(Agent):
         # An estimate too old to guide on still says where to fly: the ball moves at a few
         # m/s at most, the stand-off and the search on arrival cover the rest.
         recent = w.initialised and w.age(t) < self.mc.transit_memory_s
-        goal = w.estimate(t)[0] if recent else self.initial_guess
+        goal = self._last_known_place(t) if recent else self.initial_guess
         if goal is None:
             self.set_state(t, GrabberState.SEARCH, "no estimate")
             return
@@ -210,6 +210,17 @@ class GrabberAgent(Agent):
         arrived = horiz <= stand + 0.5 and math.hypot(st.v_W[0], st.v_W[1]) < 0.5
         if arrived and est is None:
             self.set_state(t, GrabberState.SEARCH, "at the expected spot, nothing in view")
+
+    def _last_known_place(self, t: float) -> np.ndarray:
+        """Where the world estimate puts the ball now, carried on at its last velocity for no
+        longer than a report stays fresh and level: the target flies its pattern at one height,
+        and a constant velocity held for the whole transit memory, or a vertical one from a
+        bad last sighting, sent the grabber after a point tens of metres off and underground
+        (``moving`` trial 3: into the ground at 3.6 m/s of estimated sink)."""
+        w = self.perception.world
+        p, v, _ = w.estimate(w.last_update_t)
+        ahead = min(t - w.last_update_t, self.mc.stale_report_s)
+        return p + np.array([v[0], v[1], 0.0]) * ahead
 
     def _search(self, t, st, body, ee) -> None:
         if body is not None and (body.seen or body.drone_seen):

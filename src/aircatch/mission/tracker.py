@@ -24,6 +24,9 @@ from aircatch.vehicle.interface import FlightMode
 _TARGET_STILL_MPS = 0.2
 # Below this distance (m) an offset has no direction.
 _NO_OFFSET_M = 1e-6
+# Climb rate per metre below the floor over the target drone (1/s): the autopilot's own altitude
+# gain (ArduCopter PSC_POSZ_P), so the floor is approached and held as a position target would be.
+_FLOOR_GAIN_PER_S = 1.0
 
 
 def landing_escape(p_W: np.ndarray, yaw: float, peers_p_W: list[np.ndarray], peer_clearance_m: float,
@@ -182,9 +185,22 @@ class TrackerAgent(Agent):
         aim_v = K.cy + K.fy * self.tc.height_above_ball_m / self.tc.standoff_m
         cmd = image_pd(image_target(view), K, self.cfg.guidance, self.tc.standoff_m, aim_px=(K.cx, aim_v))
         w = self.perception.world
-        v_ball = self.low_passed_ball_velocity(t, w.estimate(t)[1] if w.initialised else np.zeros(3),
-                                               self.tc.ball_velocity_filter_s)
-        self.send(add_target_velocity(camera_to_heading_frame(cmd, view.R_WV, st.yaw, t), v_ball, st.yaw))
+        p_ball, v_ball = w.estimate(t)[:2] if w.initialised else (None, np.zeros(3))
+        v_ball = self.low_passed_ball_velocity(t, v_ball, self.tc.ball_velocity_filter_s)
+        cmd = add_target_velocity(camera_to_heading_frame(cmd, view.R_WV, st.yaw, t), v_ball, st.yaw)
+        self.send(cmd if p_ball is None else self._above_the_drone(cmd, st.p_W[2], p_ball[2]))
+
+    def _above_the_drone(self, cmd: BodyVelocityCommand, z: float, z_ball: float) -> BodyVelocityCommand:
+        """``cmd`` with its climb rate raised to keep the tracker ``min_height_above_drone_m``
+        over the target drone.  A target turning towards the tracker faster than it backs away
+        drew it down into the drone's height (collaborative trial 64: struck 2 s after the turn)."""
+        floor = z_ball + self.know.rod_length_m + self.tc.min_height_above_drone_m
+        v_up_min = _FLOOR_GAIN_PER_S * (floor - z)
+        if cmd.v_B[2] >= v_up_min:
+            return cmd
+        v = np.array(cmd.v_B, float)
+        v[2] = v_up_min
+        return BodyVelocityCommand(cmd.t, v, cmd.yaw_rate)
 
     def _land(self, t, st, view) -> None:
         if not self._landing:

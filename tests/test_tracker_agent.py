@@ -1,0 +1,56 @@
+"""The tracker's mission on its own: scripted camera frames and a recording vehicle, no physics."""
+
+import math
+
+import numpy as np
+
+from aircatch.config.models import CommsConfig
+from aircatch.messages import BallDetection, CameraObservation
+from aircatch.mission.comms import MessageBus
+from aircatch.mission.tracker import TrackerAgent, TrackerState
+from aircatch.vehicle.interface import FlightMode
+from test_grabber_states import KNOW, K, R_BC_FORWARD, RecordingVehicle
+
+
+class LowBallCamera:
+    """Sees the ball ``r`` m ahead and ``drop`` m below the camera."""
+
+    def __init__(self, name, r, drop):
+        self.name, self.r, self.drop = name, r, drop
+        self.next_t = 0.0
+
+    def observe(self, t):
+        if t + 1e-9 < self.next_t:
+            return None
+        self.next_t += 1 / 30
+        d = 2 * K.fy * math.tan(math.asin(0.09 / math.hypot(self.r, self.drop)))
+        det = BallDetection(t, K.cx, K.cy + K.fy * self.drop / self.r, d, 1.0, False, np.eye(2) * 0.25, 0.3)
+        return CameraObservation(t, self.name, (det,), K, R_BC_FORWARD, np.array([0.0, 0.0, 6.0]),
+                                 R_WB=np.eye(3), p_WB=np.array([0.0, 0.0, 6.0]))
+
+
+def test_a_ball_close_below_never_draws_the_tracker_down_to_the_target_drone(make_scenario):
+    """A ball 3 m ahead and 1 m below sits far under the image aim (3 m below at 8 m): the aim
+    alone would descend onto the drone that carries it, 1.5 m over the ball."""
+    sc = make_scenario(uavs=[{"name": "tracker", "role": "tracker",
+                              "cameras": [{"name": "cam", "position_m": [0.1, 0, 0.0]}]}],
+                       comms=CommsConfig(drop_rate=0.0, latency_jitter_s=0.0).model_dump())
+    bus = MessageBus(sc.comms, np.random.default_rng(0))
+    veh = RecordingVehicle()
+    agent = TrackerAgent(sc.uavs[0], veh, {"cam": LowBallCamera("cam", 3.0, 1.0)}, bus, KNOW, 20.0,
+                         arena_size=(60.0, 40.0))
+    bus.register("grabber")
+    t = 0.0
+    while t < 2.0:
+        agent.tick(t)
+        if veh.flight_mode == FlightMode.TAKEOFF:
+            veh.flight_mode = FlightMode.HOLD
+        t = round(t + 0.01, 6)
+    assert agent.state == TrackerState.TRACK
+    floor = 6.0 - 1.0 + KNOW.rod_length_m + sc.uavs[0].tracker.min_height_above_drone_m
+    late = [c for c in veh.commands if c.t > 1.0]
+    assert late
+    # The tracker sits 1 m over the ball, under the floor 1 m over the drone: every command climbs
+    # at the altitude loop's rate towards it.
+    for c in late:
+        assert c.v_B[2] >= (floor - 6.0) - 0.2
