@@ -4,8 +4,9 @@ import pytest
 import yaml
 
 from aircatch.config import available_scenarios, load_scenario
-from aircatch.config.loader import parse_scenario
+from aircatch.config.loader import parse_scenario, with_changes
 from aircatch.errors import ScenarioError
+from aircatch.experiments.sensitivity import ROWS_BY_NAME
 
 GOOD = {"name": "x", "uavs": [{"name": "a"}]}
 
@@ -201,3 +202,27 @@ def test_seed_override_is_validated_as_the_files_own(tmp_path):
     f.write_text(yaml.safe_dump(GOOD))
     with pytest.raises(ScenarioError, match="field seed"):
         load_scenario(f, seed=10**30)
+
+
+def test_a_changed_config_is_validated_again_as_a_whole():
+    """Sweeps, overrides and drawn trials change configs in code; what no file could hold is
+    refused by field there too, not flown."""
+    sc = load_scenario("decoys")
+    with pytest.raises(ScenarioError, match="field mean_speed_mps"):
+        with_changes(sc.wind, mean_speed_mps=float("nan"))
+    cam = sc.uavs[0].cameras[0]
+    with pytest.raises(ScenarioError, match="field latency_s"):
+        with_changes(cam, latency_s=-0.1)
+    twice = (*sc.objects, sc.objects[0])
+    with pytest.raises(ScenarioError, match="(whole)"):
+        with_changes(sc, objects=twice)
+    moved = with_changes(sc, seed=7)
+    assert moved.seed == 7 and moved.objects == sc.objects and moved.uavs == sc.uavs
+
+
+def test_a_sensitivity_value_no_world_could_have_is_refused_by_field():
+    sc = load_scenario("collaborative")
+    with pytest.raises(ScenarioError, match="field latency_s"):
+        ROWS_BY_NAME["camera latency"].apply(sc, float("inf"))
+    with pytest.raises(ScenarioError, match="field w20_mps"):
+        ROWS_BY_NAME["mean wind"].apply(sc, -3.0)

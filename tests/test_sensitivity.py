@@ -5,6 +5,7 @@ import pytest
 
 from aircatch.config import load_scenario
 from aircatch.config.randomize import draw_trial
+from aircatch.errors import ScenarioError
 from aircatch.experiments.sensitivity import ROWS_BY_NAME
 
 
@@ -29,5 +30,5 @@ def test_each_row_sets_its_condition_on_every_uav_and_nothing_else():
 
 def test_a_value_no_estimator_can_have_is_refused_before_any_trial():
     sc = load_scenario("collaborative")
-    with pytest.raises(ValueError):
+    with pytest.raises(ScenarioError, match="field velocity_sigma_mps"):
         ROWS_BY_NAME["velocity error"].apply(sc, -0.1)

@@ -375,6 +375,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
 def _cmd_fly(args: argparse.Namespace) -> int:
     import logging
 
+    from aircatch.config.loader import with_changes
     from aircatch.config.models import Role
     from aircatch.onboard.runner import OnboardRunner
     from aircatch.vehicle.mavlink_config import load_fly_config
@@ -383,9 +384,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
     cfg = load_fly_config(args.config)
     if args.scenario:
-        cfg = cfg.model_copy(update={"scenario": args.scenario})
+        cfg = with_changes(cfg, scenario=args.scenario)
     if args.uav:
-        cfg = cfg.model_copy(update={"uav": args.uav})
+        cfg = with_changes(cfg, uav=args.uav)
     runner = OnboardRunner(cfg, Role(args.role), connect=args.connect, cameras=args.camera or [],
                            dry_run=args.dry_run)
     result = runner.run()

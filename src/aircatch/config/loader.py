@@ -4,14 +4,17 @@ from __future__ import annotations
 
 from importlib import resources
 from pathlib import Path
+from typing import TypeVar
 
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from aircatch.config.models import Scenario
 from aircatch.data_files import read_yaml
 from aircatch.errors import ScenarioError
 
 _PACKAGE_DIR = "scenarios"
+
+_M = TypeVar("_M", bound=BaseModel)
 
 
 def available_scenarios() -> dict[str, str]:
@@ -52,6 +55,18 @@ def format_validation_error(err: ValidationError, whole: str = "(scenario)") -> 
         loc = ".".join(str(x) for x in e["loc"]) or whole
         lines.append(f"field {loc}: {e['msg']}")
     return "; ".join(lines)
+
+
+def with_changes(model: _M, **changes: object) -> _M:
+    """``model`` with some fields changed, validated again as a whole.  Pydantic's
+    ``model_copy(update=...)`` takes new values unchecked, so a sweep's wind speed, a command
+    line's override or a drawn decoy place could build a config that no file could (a NaN, two
+    objects of one name, a speed beyond the vehicle's); this refuses it by field, like a file.
+    The unchanged fields are validated models already and are taken as they are."""
+    try:
+        return type(model).model_validate({**dict(model), **changes})
+    except ValidationError as e:
+        raise ScenarioError(f"{type(model).__name__}: {format_validation_error(e, '(whole)')}") from None
 
 
 def parse_scenario(data: object, source: str = "<data>") -> Scenario:

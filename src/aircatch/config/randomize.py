@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from aircatch.config.loader import with_changes
 from aircatch.config.models import ObjectKind, RandomizeConfig, Role, Scenario
 from aircatch.errors import ScenarioError
 
@@ -155,6 +156,6 @@ def _place_decoys(r: RandomizeConfig, sc: Scenario, rng: np.random.Generator, co
         p = path[int(rng.integers(len(path)))]
         d, b = float(rng.uniform(*r.decoys_from_path_m)), float(rng.uniform(0.0, 2 * math.pi))
         pos = (float(p[0] + d * math.cos(b)), float(p[1] + d * math.sin(b)), o.position_m[2])
-        objects.append(o.model_copy(update={"position_m": pos, "yaw_deg": float(rng.uniform(0.0, 360.0))}))
+        objects.append(with_changes(o, position_m=pos, yaw_deg=float(rng.uniform(0.0, 360.0))))
         cond[f"{o.name}_m"] = [round(pos[0], 2), round(pos[1], 2)]
-    return Scenario.model_validate({**sc.model_dump(mode="python"), "objects": [x.model_dump() for x in objects]})
+    return with_changes(sc, objects=tuple(objects))

@@ -30,6 +30,7 @@ from pathlib import Path
 
 
 from aircatch.config.airframe_geometry import boot_position, gear_height
+from aircatch.config.loader import with_changes
 from aircatch.config.models import Scenario, UavConfig
 from aircatch.control.mass_properties import vehicle_inertia
 from aircatch.experiments.ardupilot_json import (FRAME_CLASS_QUAD, FRAME_TYPE_H, FRAME_RATE_HZ, PWM_MAX,
@@ -152,9 +153,7 @@ def airframe_params(uav: UavConfig, arm: ArmServoConfig, grab_rc_channel: int) -
 
 def for_ardupilot(scenario: Scenario) -> Scenario:
     """The scenario with its physics at ArduPilot's frame rate (the control rate must divide it)."""
-    sim = scenario.sim.model_dump()
-    sim["physics_rate_hz"] = FRAME_RATE_HZ
-    return scenario.model_copy(update={"sim": type(scenario.sim).model_validate(sim)})
+    return with_changes(scenario, sim=with_changes(scenario.sim, physics_rate_hz=FRAME_RATE_HZ))
 
 
 def write_params(path: Path, params: dict[str, float]) -> Path:

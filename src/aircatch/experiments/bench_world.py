@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from aircatch.config import load_scenario
+from aircatch.config.loader import with_changes
 from aircatch.config.models import Role, Scenario
 from aircatch.experiments.simulation import Simulation
 from aircatch.messages import BodyVelocityCommand
@@ -25,9 +26,8 @@ def bench_scenario() -> Scenario:
     a tracker without one is no valid scenario's): three UAVs, three cameras."""
     sc = load_scenario("collaborative")
     tracker = next(u for u in sc.uavs if u.role == Role.TRACKER)
-    extra = tracker.model_copy(update={"name": "tracker2", "role": Role.IDLE, "start_m": (-12.0, 0.0, 0.0),
-                                       "cameras": ()})
-    return sc.model_copy(update={"uavs": (*sc.uavs, extra)})
+    extra = with_changes(tracker, name="tracker2", role=Role.IDLE, start_m=(-12.0, 0.0, 0.0), cameras=())
+    return with_changes(sc, uavs=(*sc.uavs, extra))
 
 
 def _fly(sim: Simulation, seconds: float, render=None) -> tuple[float, float]:

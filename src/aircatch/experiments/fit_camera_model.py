@@ -36,6 +36,7 @@ import cv2
 import numpy as np
 
 from aircatch.config import load_scenario
+from aircatch.config.loader import with_changes
 from aircatch.config.models import Scenario
 from aircatch.experiments.synthetic import SyntheticViews, ViewSettings
 from aircatch.perception.ball_detector import BallDetector
@@ -111,7 +112,7 @@ def fit_world(scenario: str | Scenario = "collaborative", decoys: str | Scenario
     if decoys is None:
         return sc
     dec = load_scenario(decoys) if isinstance(decoys, str) else decoys
-    return sc.model_copy(update={"objects": tuple(sc.objects) + tuple(dec.objects), "randomize": None})
+    return with_changes(sc, objects=tuple(sc.objects) + tuple(dec.objects), randomize=None)
 
 
 def kind_camera(sc: Scenario, kind: CameraKind) -> str:

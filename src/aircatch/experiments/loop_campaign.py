@@ -24,6 +24,7 @@ from pathlib import Path
 
 import yaml
 
+from aircatch.config.loader import with_changes
 from aircatch.config.models import Role, Scenario
 from aircatch.config.randomize import draw_trial
 from aircatch.errors import AircatchError
@@ -125,7 +126,7 @@ def run_once(scenario: Scenario, seed: int, autopilot: str, speedup: float, work
              arducopter: Path | None = None, instance: int = 0) -> LoopRun:
     """One seeded run (see the module's text); ``workdir`` keeps its files and logs."""
     sc, _ = draw_trial(scenario, seed)
-    sc = sc.model_copy(update={"randomize": None, "seed": seed})
+    sc = with_changes(sc, randomize=None, seed=seed)
     workdir.mkdir(parents=True, exist_ok=True)
     sc_path = workdir / "scenario.yaml"
     sc_path.write_text(yaml.safe_dump(sc.model_dump(mode="json")))

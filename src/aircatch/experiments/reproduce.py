@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from aircatch.config import load_scenario
+from aircatch.config.loader import with_changes
 from aircatch.config.models import Role, Scenario
 from aircatch.experiments.campaign import CampaignSummary, run_campaign, save_campaign
 from aircatch.experiments.mission_run import CameraMode
@@ -17,8 +18,8 @@ PAPER = {"static": (8, 10), "moving": (7, 10), "collaborative": (9, 10)}
 
 def without_tracker(sc: Scenario) -> Scenario:
     """The same scenario with the tracker UAV left on the ground (idle)."""
-    uavs = tuple(u.model_copy(update={"role": Role.IDLE}) if u.role == Role.TRACKER else u for u in sc.uavs)
-    return sc.model_copy(update={"uavs": uavs, "name": f"{sc.name}-no-tracker"})
+    uavs = tuple(with_changes(u, role=Role.IDLE) if u.role == Role.TRACKER else u for u in sc.uavs)
+    return with_changes(sc, uavs=uavs, name=f"{sc.name}-no-tracker")
 
 
 @dataclass

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from aircatch.config.loader import with_changes
 from aircatch.config.models import Scenario
 from aircatch.experiments.campaign import CampaignSummary, run_campaign, save_campaign
 from aircatch.experiments.mission_run import CameraMode
@@ -21,25 +22,25 @@ from aircatch.experiments.mission_run import CameraMode
 def _estimator(sc: Scenario, **override: float) -> Scenario:
     uavs = []
     for u in sc.uavs:
-        est = u.sensors.estimator.model_copy(update=override)
+        est = with_changes(u.sensors.estimator, **override)
         est.resolve()  # an override no process could have fails here, before any trial
-        uavs.append(u.model_copy(update={"sensors": u.sensors.model_copy(update={"estimator": est})}))
-    return sc.model_copy(update={"uavs": tuple(uavs)})
+        uavs.append(with_changes(u, sensors=with_changes(u.sensors, estimator=est)))
+    return with_changes(sc, uavs=tuple(uavs))
 
 
 def _latency(sc: Scenario, latency_s: float) -> Scenario:
-    uavs = tuple(u.model_copy(update={"cameras": tuple(c.model_copy(update={"latency_s": latency_s})
-                                                       for c in u.cameras)}) for u in sc.uavs)
-    return sc.model_copy(update={"uavs": uavs})
+    uavs = tuple(with_changes(u, cameras=tuple(with_changes(c, latency_s=latency_s) for c in u.cameras))
+                 for u in sc.uavs)
+    return with_changes(sc, uavs=uavs)
 
 
 def _wind(sc: Scenario, speed: float) -> Scenario:
-    turb = sc.wind.turbulence.model_copy(update={"w20_mps": speed})
-    wind = sc.wind.model_copy(update={"mean_speed_mps": speed, "turbulence": turb})
+    wind = with_changes(sc.wind, mean_speed_mps=speed,
+                        turbulence=with_changes(sc.wind.turbulence, w20_mps=speed))
     r = sc.randomize
     if r is not None:
-        r = r.model_copy(update={"wind": r.wind.model_copy(update={"speed_mps": (speed, speed)})})
-    return sc.model_copy(update={"wind": wind, "randomize": r})
+        r = with_changes(r, wind=with_changes(r.wind, speed_mps=(speed, speed)))
+    return with_changes(sc, wind=wind, randomize=r)
 
 
 @dataclass(frozen=True)

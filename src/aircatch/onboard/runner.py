@@ -20,6 +20,7 @@ from typing import TextIO
 import numpy as np
 
 from aircatch.config import load_scenario
+from aircatch.config.loader import with_changes
 from aircatch.config.airframe_geometry import boot_position
 from aircatch.config.randomize import draw_trial
 from aircatch.config.models import CommsConfig, Role, Scenario, UavConfig
@@ -175,7 +176,7 @@ class OnboardRunner:
                                  clock, self.out, label=self._state_label, has_arm=u.manipulator is not None)
         from aircatch.vehicle.mavlink_vehicle import MavlinkVehicle
 
-        mcfg = cfg.mavlink if self.connect_url is None else cfg.mavlink.model_copy(update={"url": self.connect_url})
+        mcfg = cfg.mavlink if self.connect_url is None else with_changes(cfg.mavlink, url=self.connect_url)
         origin = mcfg.local_origin_W_m if mcfg.local_origin_W_m is not None else boot_position(u)
         has_arm = u.manipulator is not None
         v = MavlinkVehicle(u.name, mcfg, origin, arm=cfg.arm_servo if has_arm else None,

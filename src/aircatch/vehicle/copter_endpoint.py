@@ -39,6 +39,7 @@ from typing import Protocol
 import numpy as np
 
 from aircatch.config.airframe_geometry import boot_position
+from aircatch.config.loader import with_changes
 from aircatch.errors import AircatchError
 from aircatch.messages import BodyVelocityCommand, PositionCommand
 from aircatch.vehicle import mavlink_messages as mm
@@ -228,7 +229,7 @@ class CopterEndpoint:
                     if not _GUID_TIMEOUT_RANGE_S[0] <= value <= _GUID_TIMEOUT_RANGE_S[1]:
                         value = self.params[name]
                     ap = self.veh.autopilot
-                    ap.cfg = ap.cfg.model_copy(update={"setpoint_timeout_s": value})
+                    ap.cfg = with_changes(ap.cfg, setpoint_timeout_s=value)
                 self.params[name] = value
                 self._param_value(name)
         elif typ == "MISSION_REQUEST_LIST":
