@@ -196,6 +196,22 @@ def test_closed_switch_confirms_the_grab_and_reports_it(make_scenario):
     assert all(b <= a + 1e-9 for a, b in zip(fwd, fwd[1:]))
 
 
+def test_a_ball_that_falls_into_the_basket_while_tracking_is_a_capture(make_scenario):
+    """Knocked off its rod close in, a ball can land in the basket outside any run-in: the
+    switch says so, and the grabber reports the grab, sinks under the rod and lands."""
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: False,
+                               wait=False)
+    t = _run(agent, veh, 0.0, 6.0)
+    assert agent.state == GrabberState.TRACK and agent.outcome is None
+    veh.switch = True
+    t = _run(agent, veh, t, t + 1.0)
+    assert agent.outcome == GrabberOutcome.CAPTURED and agent.state == GrabberState.EGRESS
+    assert any(isinstance(m, GrabReport) and m.grabbed for m in bus.receive(t + 1.0, "tracker"))
+    assert veh.commands[-1].v_B[2] < 0.0
+    _run(agent, veh, t, t + 10.0)
+    assert veh.landed_called and agent.state == GrabberState.DONE
+
+
 def test_a_ball_settling_in_the_basket_is_a_grab_and_the_grabber_sinks_under_the_rod_at_once(make_scenario):
     agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False)
     t = _run(agent, veh, 0.0, 10.0)

@@ -55,6 +55,11 @@ class GrabberOutcome(enum.Enum):
     TIMEOUT = "time_out"
 
 
+# Where a closed grab switch is not the run-in's own: a ball can still end up in the basket there.
+_OUTSIDE_RUN_IN = (GrabberState.TRANSIT, GrabberState.SEARCH, GrabberState.TRACK, GrabberState.ALIGN,
+                   GrabberState.BACKOFF)
+
+
 class GrabberAgent(Agent):
     """The grabber.  ``initial_guess_W`` is where to look before any report (the operator's
     prior: the target's area); ``wait_for_report`` keeps it on the ground until a report."""
@@ -99,6 +104,7 @@ class GrabberAgent(Agent):
         # The ball velocity the terminal phase last fed forward (m/s, world).
         self._v_fed = np.zeros(3)
         self._closed_s = 0.0
+        self._stray_closed_s = 0.0
         self._search_origin = None
         self._started = False
 
@@ -139,6 +145,8 @@ class GrabberAgent(Agent):
         if ee is not None and ee.seen:
             self._seen_ee_t = t
         self._watch_clearance(t, st)
+        if self.state in _OUTSIDE_RUN_IN and self._stray_grab(t):
+            return
         if self.state not in (GrabberState.EGRESS, GrabberState.LAND, GrabberState.DONE,
                               GrabberState.FAILED) and t - self._t_start > self.mc.time_limit_s:
             seen = max(self._seen_body_t, self._seen_ee_t)
@@ -147,6 +155,27 @@ class GrabberAgent(Agent):
                           "time limit, ball not in view" if lost else "time limit")
         handler = getattr(self, f"_{self.state.name.lower()}")
         handler(t, st, body, ee)
+
+    def _stray_grab(self, t: float) -> bool:
+        """A ball in the basket outside a run-in: knocked off its rod while the grabber tracks
+        or lines up close, it can fall into the basket (``moving`` trial 20: it lay there with
+        the switch closed for 140 s while the grabber searched for it).  Held closed for
+        ``grab_confirm_s``, it is a capture like any other, and the grabber clears the rod as
+        after one; the target's velocity is not known then, so it stops as it sinks."""
+        self._stray_closed_s = self._stray_closed_s + self.dt if self.vehicle.grab_switch() else 0.0
+        if self._stray_closed_s < self.mc.grab_confirm_s:
+            return False
+        self._switch_since = t
+        self._v_target = np.zeros(3)
+        self._egress_v0 = 0.0
+        self._captured(t, "grab switch closed outside a run-in")
+        return True
+
+    def _captured(self, t: float, why: str) -> None:
+        self.outcome = GrabberOutcome.CAPTURED
+        self.capture_t = t
+        self.bus.send(t, self.name, GrabReport(t, self.name, True, seq=self.attempts))
+        self.set_state(t, GrabberState.EGRESS, why)
 
     def _give_up(self, t, outcome: GrabberOutcome, why: str) -> None:
         self.outcome = outcome
@@ -350,10 +379,7 @@ class GrabberAgent(Agent):
             # what counts is how long it was closed since it first closed.
             self._closed_s += self.dt if closed else 0.0
             if self._closed_s >= self.mc.grab_confirm_s:
-                self.outcome = GrabberOutcome.CAPTURED
-                self.capture_t = t
-                self.bus.send(t, self.name, GrabReport(t, self.name, True, seq=self.attempts))
-                self.set_state(t, GrabberState.EGRESS, "grab switch closed")
+                self._captured(t, "grab switch closed")
                 return
             if t - self._switch_since <= self.mc.grab_window_s:
                 # Clear the rod at once: the debounce is no reason to fly on level into it.
