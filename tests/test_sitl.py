@@ -179,8 +179,13 @@ def test_bridge_flies_the_simulated_vehicle(sitl):
         assert np.allclose(v.state().p_W, veh.state().p_W, atol=0.15)
         # Position target in the world frame.
         goal = veh.state().p_W + np.array([-2.0, 1.0, 1.0])
-        v.send_position(PositionCommand(v.clock(), goal, 0.0))
-        _sim_wait(srv, lambda: np.linalg.norm(veh.state().p_W - goal) < 0.3, 10.0, "position reached")
+        # Streamed, as the mission's transit does at its guidance rate: one datagram alone can be
+        # lost on a link that carries four times real time's telemetry.
+        def at_goal():
+            v.send_position(PositionCommand(v.clock(), goal, 0.0))
+            return np.linalg.norm(veh.state().p_W - goal) < 0.3
+
+        _sim_wait(srv, at_goal, 10.0, "position reached")
         assert v.mode() == FlightMode.GUIDED_POSITION
         assert abs(veh.state().yaw) < 0.1
         # Arm and grab switch.
@@ -191,7 +196,9 @@ def test_bridge_flies_the_simulated_vehicle(sitl):
         # RTL: back over the start point, then down.
         v.rtl()
         start = np.array(veh.cfg.start_m)
-        _sim_wait(srv, lambda: v.mode() == FlightMode.LANDED, 40.0, "RTL and landing")
+        # Up to RTL_ALT (15 m), back over the start, down at LAND_SPEED (0.5 m/s: 30 s) and the land
+        # detector's second once the throttle is at its lower limit: about 39 s of simulated time.
+        _sim_wait(srv, lambda: v.mode() == FlightMode.LANDED, 50.0, "RTL and landing")
         assert np.linalg.norm(veh.state().p_W[:2] - start[:2]) < 1.0
         assert v.error is None and v.watchdog_trips <= 1
 
