@@ -44,7 +44,7 @@ def _error(data) -> str:
     ({"uavs": []}, "uavs"),
     ({"referee": {"min_separation_m": -1.0}}, "referee.min_separation_m"),
     ({"referee": {"min_separation_m": 6.0}}, "separation.guard_distance_m"),
-    ({"uavs": [{"name": "a", "role": "tracker", "cameras": [{"name": "c"}],
+    ({"uavs": [{"name": "a", "role": "tracker", "cameras": [{"name": "c", "pitch_up_deg": -20.0}],
                 "separation": {"broadcast_rate_hz": 18.0}}]}, "comms.max_rate_hz"),
 ])
 def test_bad_scenario_is_rejected_naming_the_field(patch, field):
@@ -79,7 +79,7 @@ def test_file_round_trip_and_seed_override(tmp_path):
 INF, NAN = float("inf"), float("nan")
 GRABBER = {"name": "g", "role": "grabber", "manipulator": {},
            "cameras": [{"name": "body"}, {"name": "ee", "mount": "end_effector"}]}
-TRACKER = {"name": "t", "role": "tracker", "cameras": [{"name": "tcam"}]}
+TRACKER = {"name": "t", "role": "tracker", "cameras": [{"name": "tcam", "pitch_up_deg": -20.0}]}
 
 
 @pytest.mark.parametrize("patch, field", [
@@ -122,6 +122,8 @@ TRACKER = {"name": "t", "role": "tracker", "cameras": [{"name": "tcam"}]}
     ({"uavs": [{**GRABBER, "cameras": [{"name": "ee", "mount": "end_effector"}]}]}, "mount body"),
     ({"uavs": [{**GRABBER, "cameras": [{"name": "body"}]}]}, "mount end_effector"),
     ({"uavs": [{**TRACKER, "cameras": []}]}, "a tracker needs a camera"),
+    # A level camera would hold the ball 1 deg from the bottom of its image.
+    ({"uavs": [{**TRACKER, "cameras": [{"name": "tcam"}]}]}, "uavs.t.cameras.tcam.pitch_up_deg"),
     ({"target": {"airframe": {"motor_time_constant_s": 1e-4}}}, "target.airframe.motor_time_constant_s"),
     # A gain the control rate cannot resolve: the loop diverges within a step or two.
     ({"uavs": [{"name": "a", "autopilot": {"rate_rp_p": 1e6}}]}, "uavs.a.autopilot.rate_rp_p"),

@@ -20,7 +20,7 @@ BASE = {"name": "r",
                   "grabber": {"initial_guess_m": [0.0, 0.0, 6.4]},
                   "cameras": [{"name": "body", "position_m": [0.1, 0.0, 0.2]},
                               {"name": "ee", "mount": "end_effector"}]},
-                 {"name": "tracker", "role": "tracker", "cameras": [{"name": "tcam"}]}]}
+                 {"name": "tracker", "role": "tracker", "cameras": [{"name": "tcam", "pitch_up_deg": -20.0}]}]}
 RANGES = {"target": {"center_x_m": [-15.0, 15.0], "center_y_m": [-10.0, 10.0], "altitude_m": [7.0, 9.5],
                      "heading_deg": [-180.0, 180.0], "speed_mps": [1.0, 2.0], "phase": [0.0, 0.999],
                      "swing_deg": [0.0, 10.0]},

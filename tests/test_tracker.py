@@ -152,3 +152,64 @@ def test_the_gate_widens_while_coasting():
     u, v, d = truth(60 * DT)
     track = tracker.step(60 * DT, [detection(60 * DT, u + 40.0, v, d)])
     assert track.state is TrackState.CONFIRMED and track.track_id == 1
+
+
+def _yaw(rad: float) -> np.ndarray:
+    """Rotation taking directions in a level camera's axes (x right, y down, z forward) into
+    those of the same camera turned right by ``rad`` about its vertical axis."""
+    c, s = np.cos(rad), np.sin(rad)
+    return np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
+
+
+def _image_of(K, yaw: float, direction: np.ndarray) -> tuple[float, float]:
+    """Pixel of a fixed world direction (in the camera's axes at yaw 0) after turning by ``yaw``."""
+    r = _yaw(yaw) @ direction
+    return K.fx * r[0] / r[2] + K.cx, K.fy * r[1] / r[2] + K.cy
+
+
+def test_a_track_started_during_a_spin_coasts_where_the_ball_is_once_the_spin_stops():
+    """A still ball seen while the UAV spins on the spot (a search at 45 deg/s) crosses the image
+    at hundreds of px/s.  When the spin stops and the ball is hidden, a tracker told of the
+    camera's turns predicts it where it is; one that is not keeps sweeping it off the image."""
+    from aircatch.geometry.pinhole import intrinsics_from_fovy
+    from aircatch.perception.tracker import CameraTurn
+
+    K = intrinsics_from_fovy(640, 480, 43.3)
+    ball = np.array([-0.35, 0.2, 1.0])  # left of the axis at the start: the spin brings it in
+    rate = np.radians(45.0)
+    informed, blind = BallTracker(), BallTracker()
+    yaw = 0.0
+    for k in range(60):
+        t = k * DT
+        turn = rate * DT if k < 15 else 0.0  # spinning for half a second, then still
+        yaw += turn if k > 0 else 0.0
+        seen = k < 15  # hidden (behind the target drone, say) once the spin stops
+        dets = [detection(t, *_image_of(K, yaw, ball), 8.0)] if seen else []
+        a = informed.step(t, dets, CameraTurn(K, _yaw(turn)) if k > 0 else None)
+        b = blind.step(t, dets)
+        if k == 10:
+            # While it spins, the apparent rate (eqs. 1-2 take it) is the sweep in both.
+            u0, _ = _image_of(K, yaw, ball)
+            u1, _ = _image_of(K, yaw + rate * DT, ball)
+            sweep = (u1 - u0) / DT
+            assert abs(a.du - sweep) < 0.1 * abs(sweep) and abs(b.du - sweep) < 0.1 * abs(sweep)
+    u, v = _image_of(K, yaw, ball)
+    assert a.state is TrackState.COASTING and b.state is TrackState.COASTING
+    assert np.hypot(a.u - u, a.v - v) < 15.0
+    assert np.hypot(b.u - u, b.v - v) > 200.0
+
+
+def test_a_coasting_track_takes_the_ball_back_at_the_size_it_was_last_seen():
+    """A short track's diameter rate is poorly known; extrapolated through a coast it runs far
+    from the ball's size, which has not changed.  The ball's return is taken back by the size
+    it was last seen at."""
+    tracker = BallTracker()
+    # Three frames of a ball seemingly growing fast (noise on a short track), then 0.6 s hidden.
+    for k, d in enumerate((8.0, 9.5, 11.0)):
+        tracker.step(k * DT, [detection(k * DT, 320.0, 240.0, d)])
+    for k in range(3, 21):
+        track = tracker.step(k * DT, [])
+    assert track.state is TrackState.COASTING and track.d > 1.5 * 8.5
+    back = tracker.step(21 * DT, [detection(21 * DT, 420.0, 260.0, 8.5)])
+    assert back.state is TrackState.CONFIRMED and back.track_id == 1
+    assert abs(back.u - 420.0) < 2.0 and abs(back.d - 8.5) < 1.0

@@ -33,7 +33,7 @@ def test_a_ball_close_below_never_draws_the_tracker_down_to_the_target_drone(mak
     """A ball 3 m ahead and 1 m below sits far under the image aim (3 m below at 8 m): the aim
     alone would descend onto the drone that carries it, 1.5 m over the ball."""
     sc = make_scenario(uavs=[{"name": "tracker", "role": "tracker",
-                              "cameras": [{"name": "cam", "position_m": [0.1, 0, 0.0]}]}],
+                              "cameras": [{"name": "cam", "position_m": [0.1, 0, 0.0], "pitch_up_deg": -20.0}]}],
                        comms=CommsConfig(drop_rate=0.0, latency_jitter_s=0.0).model_dump())
     bus = MessageBus(sc.comms, np.random.default_rng(0))
     veh = RecordingVehicle()

@@ -695,6 +695,11 @@ _MAX_GAIN_TIMES_PERIOD = 1.0
 # Height of a tracker's search above the target drone's highest (m): the two airframes' half
 # spans (0.64 m) plus two GNSS height errors of each (0.5 m sigma, gnss preset).
 _SEARCH_ABOVE_TARGET_M = 2.0
+# Margin (deg) a tracker's aim keeps inside its camera's vertical field of view: the pitch of a
+# multirotor braking at 0.18 g (atan 0.18 = 10 deg), which swings a body camera's view by as
+# much.  Collaborative trials lost the ball out of the bottom of the image when a level camera's
+# aim sat 1.2 deg from its edge.
+_TRACKER_AIM_MARGIN_DEG = 10.0
 
 
 # Narrowest lanes of the tracker's search (m): its camera sees tens of metres across, and the
@@ -1068,6 +1073,7 @@ class Scenario(StrictModel):
         else:
             self._check_target_in_arena(None)
         self._check_tracker_above_target()
+        self._check_tracker_aim_in_view()
         self._check_motors_resolved()
         self._check_gains_resolved()
         self._check_message_rates()
@@ -1136,6 +1142,24 @@ class Scenario(StrictModel):
                 raise ValueError(
                     f"uavs.{u.name}.tracker.takeoff_altitude_m ({u.tracker.takeoff_altitude_m} m) must clear the "
                     f"target's highest altitude ({top} m) by {_SEARCH_ABOVE_TARGET_M} m")
+
+    def _check_tracker_aim_in_view(self) -> None:
+        """A tracker holds the ball height_above_ball_m below it at standoff_m, so its camera
+        sees the ball that far below the horizon: the camera's pitch must put that direction
+        inside its image with room for the vehicle's own pitching."""
+        for u in self.uavs:
+            if u.role != Role.TRACKER or not u.cameras:
+                continue
+            cam, tc = u.cameras[0], u.tracker
+            aim_deg = -math.degrees(math.atan2(tc.height_above_ball_m, tc.standoff_m))
+            room = cam.fovy_deg / 2 - _TRACKER_AIM_MARGIN_DEG
+            if abs(aim_deg - cam.pitch_up_deg) > room:
+                raise ValueError(
+                    f"uavs.{u.name}.cameras.{cam.name}.pitch_up_deg ({cam.pitch_up_deg}) puts the tracker's aim "
+                    f"({aim_deg:.1f} deg: tracker.height_above_ball_m over tracker.standoff_m) "
+                    f"{abs(aim_deg - cam.pitch_up_deg):.1f} deg from the camera's axis; at most {room:.1f} deg "
+                    f"(half the {cam.fovy_deg} deg field of view less {_TRACKER_AIM_MARGIN_DEG} deg for the "
+                    f"vehicle's pitch)")
 
     def _check_target_in_arena(self, r: RandomizeConfig | None) -> None:
         """The target's pattern, wherever its centre is drawn, stays in the arena."""

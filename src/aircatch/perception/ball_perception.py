@@ -13,7 +13,7 @@ from aircatch.errors import InvalidStateError
 from aircatch.geometry.rotations import level_rotation
 from aircatch.perception.ball_world_filter import BallWorldFilter
 from aircatch.perception.range import estimate_from_track
-from aircatch.perception.tracker import BallTracker, BallTrackerParams
+from aircatch.perception.tracker import BallTracker, BallTrackerParams, CameraTurn
 
 
 # Camera pose and timing errors that the range-and-bearing covariance leaves out (m^2).
@@ -66,6 +66,8 @@ class BallPerception:
         self.reports_used = 0
         self.reports_rejected = 0
         self._last_seq: dict[str, int] = {}
+        # Each camera's level virtual axes at its previous frame, for the turn between frames.
+        self._R_WV: dict[str, np.ndarray] = {}
 
     def ingest(self, obs: CameraObservation) -> CameraView:
         tracker = self._trackers.get(obs.camera)
@@ -74,7 +76,10 @@ class BallPerception:
         R_WV = level_rotation(obs.R_WC)
         R_VC = R_WV.T @ obs.R_WC
         K = obs.intrinsics
-        track = tracker.step(obs.t, [_derotate(K, R_VC, d) for d in obs.detections])
+        prev = self._R_WV.get(obs.camera)
+        turn = None if prev is None else CameraTurn(K, R_WV.T @ prev)
+        self._R_WV[obs.camera] = R_WV
+        track = tracker.step(obs.t, [_derotate(K, R_VC, d) for d in obs.detections], turn)
         est = None
         if track is not None and track.state in (TrackState.CONFIRMED, TrackState.COASTING) \
                 and track.d >= self.min_track_px:
@@ -89,7 +94,7 @@ class BallPerception:
         drone = None
         if obs.drone_boxes or obs.camera in self._drone_trackers:
             dt = self._drone_trackers.setdefault(obs.camera, BallTracker(self.tracker_params))
-            drone = dt.step(obs.t, [_derotate(K, R_VC, _box_as_detection(obs.t, b)) for b in obs.drone_boxes])
+            drone = dt.step(obs.t, [_derotate(K, R_VC, _box_as_detection(obs.t, b)) for b in obs.drone_boxes], turn)
         view = CameraView(obs, track, est, drone, R_WV)
         self._views[obs.camera] = view
         return view

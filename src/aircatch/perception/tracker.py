@@ -8,6 +8,14 @@ A linear Kalman filter fits (:mod:`aircatch.perception.kalman`, filterpy's algeb
 linear, the state small, and its predict/update carry the textbook equations; F and Q are rebuilt
 each step because dt follows the frame times.  The association gate is computed here from the
 prior covariance, before the update, when the measurement can still be rejected.
+
+The state is carried through the camera's own turns (:class:`CameraTurn`): the ball's image
+moves by the infinite homography K R K^-1 of the rotation between frames, so the filter's rates
+are the ball's own apparent motion and a coast predicts where the ball is, not where the
+vehicle's last turn was sweeping it.  A track started while the UAV spins on the spot (a
+search) otherwise keeps the spin's 600 px/s after the spin stops and coasts off the image while
+the ball sits in it (collaborative decoys trial 7).  The rates reported in a :class:`BallTrack`
+are the apparent ones in the current camera, own turn included, as eqs. 1-2 take them.
 """
 
 from __future__ import annotations
@@ -18,10 +26,12 @@ import numpy as np
 from scipy.special import gammaincinv
 
 from aircatch.errors import InvalidStateError
-from aircatch.messages import BallDetection, BallTrack, TrackState
+from aircatch.messages import BallDetection, BallTrack, CameraIntrinsics, TrackState
 from aircatch.perception.kalman import KalmanFilter
 
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])
+# Homogeneous scale at or below which a turned direction is behind the camera.
+_BEHIND = 1e-6
 
 
 def _chi2_ppf_3(p: float) -> float:
@@ -70,6 +80,15 @@ class BallTrackerParams:
     min_diameter_px: float = 1.0
 
 
+@dataclass(frozen=True)
+class CameraTurn:
+    """How the camera turned since the previous frame: its intrinsics and the rotation taking
+    directions in the previous frame's camera axes into this frame's (R_now_prev)."""
+
+    K: CameraIntrinsics
+    R: np.ndarray
+
+
 class BallTracker:
     """Single-ball tracker: one track at a time, keeping its id through coasting.
 
@@ -90,9 +109,14 @@ class BallTracker:
         self._hits = 0
         self._misses = 0
         self._t_seen = 0.0
+        # Diameter (px) at the last associated detection, for re-acquisition after a coast.
+        self._d_seen = 0.0
+        # Image velocity (px/s) of the camera's own turn over the last frame interval.
+        self._ego = np.zeros(2)
 
-    def step(self, t: float, detections: list[BallDetection]) -> BallTrack | None:
-        """Advance to time ``t`` (s) with the detections of that frame.
+    def step(self, t: float, detections: list[BallDetection], turn: CameraTurn | None = None) -> BallTrack | None:
+        """Advance to time ``t`` (s) with the detections of that frame and the camera's turn
+        since the previous one (None: it did not turn).
 
         Returns
         -------
@@ -106,6 +130,9 @@ class BallTracker:
         if self._kf is None:
             return self._start(t, detections)
         self._predict(dt)
+        self._ego = np.zeros(2)
+        if turn is not None:
+            self._turn(turn, dt)
         det = self._associate(detections)
         if det is None and self._state is TrackState.COASTING:
             det = self._reacquire(t, detections)
@@ -146,6 +173,8 @@ class BallTracker:
         self._next_id += 1
         self._state = TrackState.TENTATIVE
         self._hits, self._misses, self._t_seen = 1, 0, t
+        self._d_seen = det.diameter_px
+        self._ego = np.zeros(2)
         if p.confirm_hits <= 1:
             self._state = TrackState.CONFIRMED
         return self._track(t)
@@ -167,6 +196,29 @@ class BallTracker:
         if kf.x[2] < p.min_diameter_px:
             kf.x[2] = p.min_diameter_px
             kf.x[5] = max(kf.x[5], 0.0)
+
+    def _turn(self, turn: CameraTurn, dt: float) -> None:
+        """Move the state as the image of a fixed direction moves when the camera turns: by the
+        homography A = K R K^-1, its rates and covariance by the map's Jacobian J at the point,
+        d_u' = (A_2x2 - u' a_3') / w for w the homogeneous scale (Hartley & Zisserman, 8.4)."""
+        k = turn.K
+        K = np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]])
+        K_inv = np.array([[1.0 / k.fx, 0.0, -k.cx / k.fx], [0.0, 1.0 / k.fy, -k.cy / k.fy], [0.0, 0.0, 1.0]])
+        A = K @ np.asarray(turn.R, float) @ K_inv
+        kf = self._kf
+        h = A @ np.array([kf.x[0], kf.x[1], 1.0])
+        if h[2] <= _BEHIND:
+            # The track's direction turned behind the camera: nothing to map it to; it coasts on.
+            return
+        uv = h[:2] / h[2]
+        J = (A[:2, :2] - np.outer(uv, A[2, :2])) / h[2]
+        T = np.eye(6)
+        T[0:2, 0:2] = J
+        T[3:5, 3:5] = J
+        self._ego = (uv - kf.x[:2]) / dt
+        kf.x[:2] = uv
+        kf.x[3:5] = J @ kf.x[3:5]
+        kf.P = T @ kf.P @ T.T
 
     def _R(self, det: BallDetection) -> np.ndarray:
         floor2 = self.params.meas_sigma_floor_px ** 2
@@ -190,12 +242,15 @@ class BallTracker:
         return best
 
     def _reacquire(self, t: float, detections: list[BallDetection]) -> BallDetection | None:
-        """The detection of consistent size, if the track has been out of sight long enough."""
+        """The detection of consistent size, if the track has been out of sight long enough:
+        the size predicted or the size last seen, for the rate of a short track's diameter is
+        poorly known and a coast of seconds extrapolates it far (collaborative decoys trial 7:
+        8.9 px grown to 14 px in 0.5 s while the ball stayed at 7.8 px)."""
         p = self.params
         if t - self._t_seen < p.reacquire_after_s or not detections:
             return None
-        d_pred = float(self._kf.x[2])
-        ratio = lambda det: abs(np.log(max(det.diameter_px, 1e-6) / d_pred))  # noqa: E731
+        refs = (float(self._kf.x[2]), self._d_seen)
+        ratio = lambda det: min(abs(np.log(max(det.diameter_px, 1e-6) / d)) for d in refs)  # noqa: E731
         best = min(detections, key=lambda det: (ratio(det), -det.score))
         return best if ratio(best) <= np.log(p.reacquire_size_ratio) else None
 
@@ -212,10 +267,11 @@ class BallTracker:
     def _update(self, det: BallDetection) -> None:
         # K = P H' S^-1 ;  x = x + K y ;  P = (I - K H) P (I - K H)' + K R K' (Joseph form)
         self._kf.update(np.array([det.u, det.v, det.diameter_px]), R=self._R(det))
+        self._d_seen = float(self._kf.x[2])
 
     def _track(self, t: float) -> BallTrack:
         x = self._kf.x
         return BallTrack(t=t, track_id=self._id, state=self._state,
                          u=float(x[0]), v=float(x[1]), d=float(x[2]),
-                         du=float(x[3]), dv=float(x[4]), dd=float(x[5]),
+                         du=float(x[3] + self._ego[0]), dv=float(x[4] + self._ego[1]), dd=float(x[5]),
                          covariance=self._kf.P.copy(), time_since_seen=t - self._t_seen)

@@ -25,7 +25,8 @@ uavs:
     sensors: {estimator: gnss}
     airframe: {mass_kg: 1.9}
     cameras:
-      - {name: tracker_cam, mount: body, position_m: [0.2, 0.0, 0.03], pitch_up_deg: 0.0}
+      # Pitched down to the direction it holds the ball in (3 m below at 8 m: 20.6 deg).
+      - {name: tracker_cam, mount: body, position_m: [0.2, 0.0, 0.03], pitch_up_deg: -20.0}
 # Each trial draws its own situation from these ranges (DESIGN.md: trials are drawn, not
 # repeated): the target anywhere in a 30 x 20 m area at 7-9.5 m, on any heading at 1-2 m/s from
 # any point of its pattern, its rod swinging up to 10 deg; our UAVs taking off 12-30 m away

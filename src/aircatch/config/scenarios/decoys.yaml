@@ -15,5 +15,7 @@ uavs:
     role: tracker
     start_m: [0.0, 0.0, 0.0]
     hold_altitude_m: 4.5
+    # A level camera at the ball's height: the ball held at the horizon.
+    tracker: {height_above_ball_m: 0.0}
     cameras:
       - {name: observer_cam, mount: body, position_m: [0.2, 0.0, 0.03]}

@@ -24,4 +24,5 @@ uavs:
     sensors: {estimator: gnss}
     airframe: {mass_kg: 1.9}
     cameras:
-      - {name: tracker_cam, mount: body, position_m: [0.2, 0.0, 0.03]}
+      # Pitched down to the direction it holds the ball in (3 m below at 8 m: 20.6 deg).
+      - {name: tracker_cam, mount: body, position_m: [0.2, 0.0, 0.03], pitch_up_deg: -20.0}
