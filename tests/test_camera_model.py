@@ -424,16 +424,19 @@ def test_a_decoy_ball_is_dropped_when_the_drone_stage_applies_and_kept_when_the_
         drone = sv.truth.drone_view("grabber_body", (R, pc))
         assert drone is not None and drone.in_image > 0.999
         width = drone.box[2] - drone.box[0]
-        dets = camera(sv, p).measure(0.0).detections
-        without = camera(sv, params()).measure(0.0).detections
+        obs = camera(sv, p).measure(0.0)
+        without = camera(sv, params(drone_stage_min_width_px=None)).measure(0.0)
         u_ball = sv.truth.ball_view("grabber_body").u
-        got[dist] = (width, [d.u for d in dets], len(without), u_ball)
-    (w_near, near, n_near, u_near), (w_far, far, n_far, _) = got[6.0], got[25.0]
+        got[dist] = (width, [d.u for d in obs.detections], len(without.detections), u_ball, obs, drone.box)
+        # The frame says the drone detector ran (so no box is no drone); without a drone stage, not.
+        assert obs.drone_checked and not without.drone_checked and without.drone_boxes == ()
+    (w_near, near, n_near, u_near, o_near, box), (w_far, far, n_far, _, o_far, _) = got[6.0], got[25.0]
     assert w_near >= 30.0 > w_far
     # Near: the drone detector finds the drone, and only the ball under it is kept.
     assert n_near == 2 and near == [pytest.approx(u_near)]
+    assert len(o_near.drone_boxes) == 1 and o_near.drone_boxes[0][:4] == pytest.approx(tuple(box))
     # Far: the drone is too small to be found; both balls pass, as in the real cascade.
-    assert n_far == 2 and len(far) == 2
+    assert n_far == 2 and len(far) == 2 and o_far.drone_boxes == ()
 
 
 def test_ray_box_and_sphere_visibility_geometry():

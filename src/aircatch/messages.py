@@ -349,6 +349,8 @@ class CameraObservation:
         The rendered frame in render mode (for videos); None in model mode.
     drone_boxes : tuple of (x0, y0, x1, y1, score)
         Drone detections (px) where the drone detector ran; empty otherwise.
+    drone_checked : bool
+        Whether the drone detector ran on this frame, so that no box means no drone found.
     R_WB : (3, 3) ndarray or None
         The vehicle's body attitude the camera pose was computed from (its estimate at ``t``).
     p_WB : (3,) ndarray or None
@@ -368,6 +370,7 @@ class CameraObservation:
     drone_boxes: tuple = ()
     R_WB: np.ndarray | None = None
     p_WB: np.ndarray | None = None
+    drone_checked: bool = False
 
 
 @dataclass(frozen=True)

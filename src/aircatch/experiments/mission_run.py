@@ -115,7 +115,7 @@ class MissionRun:
         rate = self.scenario.sim.camera_rate_hz
         if self.camera_mode == CameraMode.RENDER:
             from aircatch.experiments.fit_camera_model import FIT_AUGMENT
-            from aircatch.perception.cascade import BallCascade
+            from aircatch.perception.cascade import BallCascade, CascadeParams
             from aircatch.perception.drone_detector import DroneDetector
             from aircatch.sensors.image_degradation import draw_degradation
             from aircatch.sensors.rendered_camera import RenderedBallCamera
@@ -125,7 +125,8 @@ class MissionRun:
             # the model is measured against.  One network serves every camera.
             if self._drones is None:
                 self._drones = DroneDetector()
-            return RenderedBallCamera(self.rig, name, rate, pose, BallCascade(drone_detector=self._drones),
+            cascade = BallCascade(drone_detector=self._drones, params=CascadeParams(verify_single=True))
+            return RenderedBallCamera(self.rig, name, rate, pose, cascade,
                                       degradation=draw_degradation(rng, FIT_AUGMENT), rng=rng)
         from aircatch.sensors.camera_kind import camera_kind
         from aircatch.sensors.camera_model import ModelBallCamera

@@ -258,6 +258,8 @@ class OnboardBallCamera:
         self.last_t_boot, self.last_pose = f.t_boot, (R_WC, p_W)
         image = f.image
         dets, boxes = f.detections, f.drone_boxes
+        # Detections that came with the frame say nothing of whether a drone detector ran.
+        checked = False
         if dets is None:
             if image is None:
                 return None
@@ -267,7 +269,7 @@ class OnboardBallCamera:
                 if self.pipeline is None:
                     raise AircatchError(f"camera {self.name}: images need an image pipeline")
                 res = self.pipeline.process(image, K, t_frame, R_WC.T @ _DOWN_W)
-                dets, boxes = res.detections, res.drone_boxes
+                dets, boxes, checked = res.detections, res.drone_boxes, res.drone_ran
             except (AircatchError, cv2.error, ValueError) as e:
                 self.n_failures += 1
                 if self.n_failures <= 3:
@@ -276,7 +278,7 @@ class OnboardBallCamera:
         dets = tuple(dataclasses.replace(d, t=t_frame) for d in dets)
         return CameraObservation(t=t_frame, camera=self.name, detections=dets, intrinsics=K, R_WC=R_WC, p_W=p_W,
                                  image=image if self.keep_image else None, drone_boxes=tuple(boxes),
-                                 R_WB=pose.R_WB, p_WB=pose.p_WB)
+                                 R_WB=pose.R_WB, p_WB=pose.p_WB, drone_checked=checked)
 
     def _state_at_frame(self, f: RawFrame, t: float) -> tuple[VehicleState, float]:
         v = self.vehicle

@@ -209,7 +209,7 @@ class OnboardRunner:
 
     def _cameras(self, clock, vehicle) -> dict[str, OnboardBallCamera]:
         u = self.uav
-        from aircatch.perception.cascade import BallCascade
+        from aircatch.perception.cascade import BallCascade, CascadeParams
 
         drone = _LazyDroneDetector() if self.cfg.drone_detector else None
         receivers: dict = {}
@@ -230,8 +230,10 @@ class OnboardRunner:
             und = Undistorter(cal) if cal is not None else None
             K = und.K if und is not None else ideal_intrinsics(c)
             latency = 0.0 if spec.startswith("sitl:") else (ccfg.latency_s if ccfg is not None else 0.06)
+            # A lone ball is checked against the drone detector too (perception/hanging.py).
+            cascade = BallCascade(drone_detector=drone, params=CascadeParams(verify_single=True))
             cams[c.name] = OnboardBallCamera(c.name, src, K, CameraMountModel(c, u.manipulator), vehicle,
-                                             ext, BallCascade(drone_detector=drone), und, latency_s=latency)
+                                             ext, cascade, und, latency_s=latency)
         for rx in receivers.values():
             self._closers.append(rx.close)
         return cams

@@ -12,6 +12,7 @@ from aircatch.messages import (BallDetection, BallEstimate, BallReport, BallTrac
 from aircatch.errors import InvalidStateError
 from aircatch.geometry.rotations import level_rotation
 from aircatch.perception.ball_world_filter import BallWorldFilter
+from aircatch.perception.hanging import HangingCheck, HangingParams, Sighting, rough_position, same_fixed_object
 from aircatch.perception.range import estimate_from_track
 from aircatch.perception.tracker import BallTracker, BallTrackerParams, CameraTurn
 
@@ -52,7 +53,8 @@ class BallPerception:
     image by tens of pixels and would otherwise feed straight back into the guidance.
     """
 
-    def __init__(self, ball_diameter_m: float, tracker_params: BallTrackerParams | None = None) -> None:
+    def __init__(self, ball_diameter_m: float, tracker_params: BallTrackerParams | None = None,
+                 hanging: HangingParams | None = None) -> None:
         self.diameter = ball_diameter_m
         # Below this apparent size (px) a track gives no range: a few pixels are too few for one.
         self.min_track_px = 3.0
@@ -68,6 +70,12 @@ class BallPerception:
         self._last_seq: dict[str, int] = {}
         # Each camera's level virtual axes at its previous frame, for the turn between frames.
         self._R_WV: dict[str, np.ndarray] = {}
+        # The check that a tracked ball hangs from the drone, per camera, and the red things
+        # it refuted (perception/hanging.py): their detections are dropped before tracking.
+        self.hanging_params = hanging or HangingParams()
+        self._hanging: dict[str, HangingCheck] = {}
+        self.decoys: list[Sighting] = []
+        self.refuted = 0
 
     def ingest(self, obs: CameraObservation) -> CameraView:
         tracker = self._trackers.get(obs.camera)
@@ -79,7 +87,12 @@ class BallPerception:
         prev = self._R_WV.get(obs.camera)
         turn = None if prev is None else CameraTurn(K, R_WV.T @ prev)
         self._R_WV[obs.camera] = R_WV
-        track = tracker.step(obs.t, [_derotate(K, R_VC, d) for d in obs.detections], turn)
+        drone = None
+        if obs.drone_boxes or obs.camera in self._drone_trackers:
+            dt = self._drone_trackers.setdefault(obs.camera, BallTracker(self.tracker_params))
+            drone = dt.step(obs.t, [_derotate(K, R_VC, _box_as_detection(obs.t, b)) for b in obs.drone_boxes], turn)
+        dets = [_derotate(K, R_VC, d) for d in obs.detections if not self._a_decoy(obs, d)]
+        track = tracker.step(obs.t, dets, turn)
         est = None
         if track is not None and track.state in (TrackState.CONFIRMED, TrackState.COASTING) \
                 and track.d >= self.min_track_px:
@@ -90,14 +103,37 @@ class BallPerception:
                 self.bad_estimates += 1
                 est = None
             if est is not None and track.state == TrackState.CONFIRMED:
-                self.world.update(obs.t, est.p_W, est.cov_W + _POSE_NOISE)
-        drone = None
-        if obs.drone_boxes or obs.camera in self._drone_trackers:
-            dt = self._drone_trackers.setdefault(obs.camera, BallTracker(self.tracker_params))
-            drone = dt.step(obs.t, [_derotate(K, R_VC, _box_as_detection(obs.t, b)) for b in obs.drone_boxes], turn)
+                if self._refuted(obs, track, est, drone, R_VC):
+                    track = est = None
+                else:
+                    self.world.update(obs.t, est.p_W, est.cov_W + _POSE_NOISE)
         view = CameraView(obs, track, est, drone, R_WV)
         self._views[obs.camera] = view
         return view
+
+    def _a_decoy(self, obs: CameraObservation, det: BallDetection) -> bool:
+        """Whether ``det`` is a red thing refuted before (seen again from here)."""
+        if not self.decoys:
+            return False
+        seen = Sighting(obs.p_W, rough_position(obs.intrinsics, obs.R_WC, obs.p_W, det, self.diameter))
+        return any(same_fixed_object(seen, d, self.hanging_params) for d in self.decoys)
+
+    def _refuted(self, obs: CameraObservation, track: BallTrack, est: BallEstimate, drone: BallTrack | None,
+                 R_VC: np.ndarray) -> bool:
+        """Hold the camera's ball track against its drone detections; a refuted one is
+        remembered as a decoy, the camera's tracker starts afresh, and the world filter too,
+        for what it holds came from that track or agreed with it."""
+        check = self._hanging.setdefault(obs.camera, HangingCheck(self.hanging_params))
+        found = drone is not None and drone.state == TrackState.CONFIRMED
+        if not check.update(obs.t, track.track_id, obs.intrinsics, est.p_C, R_VC, found, obs.drone_checked):
+            return False
+        self.decoys = (self.decoys + [Sighting(np.array(obs.p_W, float), np.array(est.p_W, float))]
+                       )[-self.hanging_params.max_decoys:]
+        self.refuted += 1
+        self._trackers[obs.camera] = BallTracker(self.tracker_params)
+        check.reset()
+        self.world = BallWorldFilter()
+        return True
 
     def ingest_report(self, report: BallReport, now: float, stale_s: float) -> bool:
         """Fuse another UAV's report unless it is stale or out of sequence (replayed)."""

@@ -90,7 +90,8 @@ class CascadeParams:
     # Drone boxes within this distance of the image border (px) are taken as cut by it.
     border_margin_px: float = 1.0
     # Also run the drone detector when exactly one ball is seen, to check that it hangs under a
-    # drone (slower; off by default).
+    # drone (slower; off by default, on in missions: perception/hanging.py needs to know that
+    # no drone was found where a lone ball's would be).
     verify_single: bool = False
     small_ball: BallDetectorParams = field(default_factory=_small_ball_params)
 

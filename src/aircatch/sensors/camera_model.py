@@ -21,12 +21,12 @@ Then false positives: on each red static object in view (a box, a roof) a detect
 probability by the object's apparent size, in runs of its own; elsewhere a Poisson number per
 frame (clutter), placed by a coarse spatial histogram, with log-normal diameters.
 
-Last, the cascade's drone stage (:mod:`aircatch.perception.cascade`): when the frame holds more
-than one detection and the target drone's box lies wholly in the image at least
-``drone_stage_min_width_px`` wide, the drone detector finds it and only the ball hanging from it
-is kept (decoys and false positives are dropped).  This is the cascade as the onboard runner
-flies it; the simulator's rendered camera (``--camera render``) runs the ball detector alone,
-so there decoys pass whatever the drone's size.
+Last, the cascade's drone stage (:mod:`aircatch.perception.cascade`, run on every frame as in
+missions, a lone ball included): when the target drone's box lies wholly in the image at least
+``drone_stage_min_width_px`` wide, the drone detector finds it, its box (the true one) is
+reported, and only the ball hanging from it is kept (decoys and false positives are dropped).
+Otherwise the frame reports that the detector found no drone, which is what lets perception
+refute a red ball with no drone above it (:mod:`aircatch.perception.hanging`).
 
 The functions of d are tables over bins of apparent diameter, interpolated linearly in log d
 between bin centres and held constant beyond the outer ones.  There is one parameter set per
@@ -63,6 +63,8 @@ _TABLE_KEYS = ("miss_prob", "centre_sigma_px", "diameter_bias_px", "diameter_sig
 # A drone box with at least this fraction of its area inside the image counts as whole, as a
 # sphere does (SphereView.border_cut): the cascade does not use boxes cut by the border.
 _WHOLE_IN_IMAGE = 0.999
+# Score of the drone box the model reports: the detector's confidence on a whole, large box.
+_DRONE_SCORE = 0.9
 
 
 class CameraModelError(AircatchError):
@@ -493,13 +495,16 @@ class ModelBallCamera:
                 c.reset()
         dets += draw_false_positives(self.params, self.K.width, self.K.height, self.rng, t)
         w_min = self.params.drone_stage_min_width_px
-        if w_min is not None and len(dets) > 1:
+        boxes = ()
+        if w_min is not None:
             dv = self.truth.drone_view(self.name, (R, p))
             if dv is not None and dv.in_image >= _WHOLE_IN_IMAGE and dv.box[2] - dv.box[0] >= w_min:
                 # The cascade keeps the ball that hangs from the drone; the rest fits no drone.
                 dets = [ball] if ball is not None else []
+                boxes = ((*(float(x) for x in dv.box), _DRONE_SCORE),)
         dets.sort(key=lambda d: -d.score)
         self.n_frames += 1
         est = self.pose(t)
         return CameraObservation(t=t, camera=self.name, detections=tuple(dets), intrinsics=self.K,
-                                 R_WC=est.R_WC, p_W=est.p_W, R_WB=est.R_WB, p_WB=est.p_WB)
+                                 R_WC=est.R_WC, p_W=est.p_W, R_WB=est.R_WB, p_WB=est.p_WB,
+                                 drone_boxes=boxes, drone_checked=w_min is not None)

@@ -105,7 +105,7 @@ class RenderedBallCamera:
             self._failed("pipeline", e)
             return CameraObservation(detections=(), intrinsics=frame.intrinsics, image=image, **posed)
         return CameraObservation(detections=res.detections, intrinsics=frame.intrinsics, image=image,
-                                 drone_boxes=res.drone_boxes, **posed)
+                                 drone_boxes=res.drone_boxes, drone_checked=res.drone_ran, **posed)
 
     def _failed(self, stage: str, e: Exception) -> None:
         key = f"{stage}:{type(e).__name__}"
