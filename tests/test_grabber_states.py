@@ -194,6 +194,9 @@ def test_closed_switch_confirms_the_grab_and_reports_it(make_scenario):
     fwd = [c.v_B[0] for c in veh.commands if c.t >= agent.capture_t]
     assert len(fwd) > 10
     assert all(b <= a + 1e-9 for a, b in zip(fwd, fwd[1:]))
+    # The report is a datagram: it is sent again while the grabber is still on its way down.
+    again = [m for m in bus.receive(t + 1.0, "tracker") if isinstance(m, GrabReport)]
+    assert len(again) >= 2 and all(m.grabbed for m in again)
 
 
 def test_a_ball_that_falls_into_the_basket_while_tracking_is_a_capture(make_scenario):

@@ -31,6 +31,9 @@ _OWN_RADIUS = 0.36
 _TARGET_RADIUS = 0.28
 # Floor of the closing speed in the time the ball is due (m/s): the run-in starts from rest.
 _MIN_CLOSING_MPS = 0.2
+# The outcome is sent again this often (s) until the grabber is down: one lost datagram left
+# the tracker flying its stand-off after the capture (collaborative nominal, seed 3).
+_GRAB_REPORT_REPEAT_S = 1.0
 
 
 class GrabberState(enum.Enum):
@@ -91,6 +94,8 @@ class GrabberAgent(Agent):
         self.attempts = 0
         self.outcome: GrabberOutcome | None = None
         self.capture_t: float | None = None
+        # When the outcome was last sent to the other UAVs (s).
+        self._grab_report_t = -math.inf
         self.min_clearance_est = math.inf
         self._switch_since: float | None = None
         self._seen_ee_t = -math.inf
@@ -133,6 +138,7 @@ class GrabberAgent(Agent):
 
     # ---------------------------------------------------------------------------------- step
     def step(self, t: float) -> None:
+        self._repeat_grab_report(t)
         if self.state is None:
             # The time limit runs from here: on a vehicle the runner may have waited long for the
             # autopilot's EKF before the mission's first tick.
@@ -174,14 +180,25 @@ class GrabberAgent(Agent):
     def _captured(self, t: float, why: str) -> None:
         self.outcome = GrabberOutcome.CAPTURED
         self.capture_t = t
-        self.bus.send(t, self.name, GrabReport(t, self.name, True, seq=self.attempts))
+        self._send_grab_report(t)
         self.set_state(t, GrabberState.EGRESS, why)
+
+    def _send_grab_report(self, t: float) -> None:
+        self.bus.send(t, self.name, GrabReport(t, self.name, self.outcome == GrabberOutcome.CAPTURED,
+                                               seq=self.attempts))
+        self._grab_report_t = t
+
+    def _repeat_grab_report(self, t: float) -> None:
+        """The outcome again while the grabber is still on its way down: reports are datagrams."""
+        if self.outcome is not None and self.state not in (GrabberState.DONE, GrabberState.FAILED) \
+                and t - self._grab_report_t >= _GRAB_REPORT_REPEAT_S:
+            self._send_grab_report(t)
 
     def _give_up(self, t, outcome: GrabberOutcome, why: str) -> None:
         self.outcome = outcome
         self.vehicle.set_arm_extension(0.0)
         self._arm_out_since = None
-        self.bus.send(t, self.name, GrabReport(t, self.name, False, seq=self.attempts))
+        self._send_grab_report(t)
         self.vehicle.land()
         self.set_state(t, GrabberState.LAND, why)
 
