@@ -20,7 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from aircatch.geometry.pinhole import pixel_ray
 from aircatch.messages import BallDetection, CameraIntrinsics
+from aircatch.perception.cascade import CascadeParams
 
 # Longest gap between two frames of a camera (s) that counts towards a refutation: after a
 # longer one (the track was coasting, the frames stalled) the drone's absence is not known.
@@ -31,10 +33,10 @@ _MAX_FRAME_GAP_S = 0.1
 class HangingParams:
     """Geometry of the target and the patience of the check."""
 
-    # Drone centre to ball centre (m) and the drone's box width (m): the cascade's values
-    # (perception/cascade.py CascadeParams: a Mavic with its propellers, the 1.5 m rod).
-    hang_length_m: float = 1.62
-    drone_width_m: float = 0.5
+    # Drone centre to ball centre (m) and the drone's box width (m): the cascade's (a Mavic with
+    # its propellers, the 1.5 m rod), so both read the same drone alike.
+    hang_length_m: float = CascadeParams.hang_length_m
+    drone_width_m: float = CascadeParams.drone_width_m
     # The drone detector's reach: the camera model's fitted drone stage finds the drone from
     # 11.8 px wide (sensors/camera_model_params.json); the check asks for more, so that a box
     # at the edge of that reach does not count as missing.
@@ -89,9 +91,8 @@ def rough_position(K: CameraIntrinsics, R_WC: np.ndarray, p_WC: np.ndarray, det:
                    diameter_m: float) -> np.ndarray:
     """World position (m) of a detection from its bearing and the small-angle range
     f D / d: enough to compare with a remembered decoy, and a few operations a detection."""
-    ray = np.array([(det.u - K.cx) / K.fx, (det.v - K.cy) / K.fy, 1.0])
     r = K.fx * diameter_m / max(det.diameter_px, 1e-6)
-    return np.asarray(p_WC, float) + np.asarray(R_WC, float) @ (ray / np.linalg.norm(ray)) * r
+    return np.asarray(p_WC, float) + np.asarray(R_WC, float) @ pixel_ray(K, det.u, det.v) * r
 
 
 def same_fixed_object(a: Sighting, b: Sighting, p: HangingParams) -> bool:

@@ -202,7 +202,7 @@ class BallTracker:
         homography A = K R K^-1, its rates and covariance by the map's Jacobian J at the point,
         d_u' = (A_2x2 - u' a_3') / w for w the homogeneous scale (Hartley & Zisserman, 8.4)."""
         k = turn.K
-        K = np.array([[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]])
+        K = k.K
         K_inv = np.array([[1.0 / k.fx, 0.0, -k.cx / k.fx], [0.0, 1.0 / k.fy, -k.cy / k.fy], [0.0, 0.0, 1.0]])
         A = K @ np.asarray(turn.R, float) @ K_inv
         kf = self._kf
