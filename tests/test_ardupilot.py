@@ -339,15 +339,18 @@ def test_tracking_a_ball_on_video_arducopter_flies_the_commanded_velocity(arduco
     assert any(s.startswith("track_ball") for _, s in res.mission_log), res.mission_log
     # The scene cannot move (a still image of a ball the vehicle flies towards), so the agent's
     # world filter sees the ball move with it and the commands wander; where one axis's command
-    # has held for 1.5 s, the vehicle's velocity on that axis must be it.
+    # has held for 1.5 s, the vehicle's velocity on that axis must be it. A window in which the
+    # agent's loop stalled past the link's watchdog (a loaded CI machine) is not a held command:
+    # the vehicle was rightly told to stop in it.
     t_cmd = np.array([t for t, _, _ in commands])
     cmd = np.array([[*v, r] for _, v, r in commands])
     got = np.array([[*v, r] for _, v, r in flown])
+    stall = np.r_[False, np.diff(t_cmd) > fly.mavlink.watchdog_timeout_s]
     checked = 0
     for axis, name in enumerate(("forward", "left", "up", "yaw rate")):
         for k in range(len(t_cmd)):
             held = (t_cmd > t_cmd[k] - STEADY_S) & (t_cmd <= t_cmd[k])
-            if t_cmd[k] - t_cmd[0] < STEADY_S or np.ptp(cmd[held, axis]) > 0.05:
+            if t_cmd[k] - t_cmd[0] < STEADY_S or np.ptp(cmd[held, axis]) > 0.05 or stall[held].any():
                 continue
             checked += 1
             assert abs(got[k, axis] - cmd[k, axis]) < 0.1, (name, t_cmd[k], cmd[k, axis], got[k, axis])
