@@ -129,3 +129,30 @@ def test_latency_delivers_each_frame_late_with_its_exposure_stamp():
     assert [shot for _, shot in out] == sorted(shot for _, shot in out)
     with pytest.raises(ValueError):
         DelayedCamera(_EveryFrame(), -0.01)
+
+
+@pytest.mark.parametrize("below_deg", [0.0, 20.0, 38.0])
+def test_a_camera_pitched_down_places_the_ball_at_its_range_anywhere_in_its_image(make_scenario, below_deg):
+    # A tracker's camera pitched 20 degrees down (collaborative), the ball 7 m off at the top
+    # edge, at the centre and near the bottom edge of its image.  Tracks live in the level
+    # virtual camera, where the ball sits further off the axis than in the image it was found
+    # in, and its image there is larger: taken at the old size the range came out 9 % long at
+    # the centre and 35 % long at the bottom edge, and the tracker flew into the target.
+    cam_cfg = make_scenario().uavs[0].cameras[0]
+    level = CameraMountModel(cam_cfg).pose(_state(np.eye(3)))
+    pitch = math.radians(20.0)
+    c, s = math.cos(-pitch), math.sin(-pitch)
+    R_WC = level.R_WC @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    b = math.radians(below_deg)
+    ball = level.p_W + 7.0 * (math.cos(b) * level.R_WC[:, 2] + math.sin(b) * level.R_WC[:, 1])
+    K = intrinsics_from_fovy(cam_cfg.width, cam_cfg.height, cam_cfg.fovy_deg)
+    u, v, d = sphere_image_circle(K, R_WC, level.p_W, ball, 0.18)
+    assert 0.0 < v < cam_cfg.height
+    perception = BallPerception(0.18)
+    for k in range(15):
+        det = BallDetection(k / 30, u, v, d, 1.0, False, np.eye(2) * 0.25, 0.3)
+        view = perception.ingest(CameraObservation(k / 30, cam_cfg.name, (det,), K, R_WC, level.p_W,
+                                                   R_WB=level.R_WB, p_WB=level.p_WB))
+    assert view.seen
+    assert view.estimate.range_m == pytest.approx(7.0, rel=0.01)
+    assert np.linalg.norm(view.estimate.p_W - ball) < 0.07

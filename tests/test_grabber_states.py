@@ -86,7 +86,7 @@ class ScriptedCamera:
 
 
 def _grabber(make_scenario, body_visible, ee_visible, r_body=lambda t: 3.5, r_ee=lambda t: 1.5,
-             wait=True, y=lambda t: 0.0, **mission):
+             wait=True, y=lambda t: 0.0, body_camera=None, **mission):
     sc = make_scenario(uavs=[{"name": "grabber", "role": "grabber", "manipulator": {},
                               "grabber": {"time_limit_s": 60.0, **mission},
                               "cameras": [{"name": "body", "position_m": [0.1, 0, 0.2]},
@@ -94,7 +94,7 @@ def _grabber(make_scenario, body_visible, ee_visible, r_body=lambda t: 3.5, r_ee
                        comms=CommsConfig(drop_rate=0.0, latency_jitter_s=0.0).model_dump())
     bus = MessageBus(sc.comms, np.random.default_rng(0))
     veh = RecordingVehicle()
-    cams = {"body": ScriptedCamera("body", r_body, body_visible, y), "ee": ScriptedCamera("ee", r_ee, ee_visible, y)}
+    cams = {"body": body_camera or ScriptedCamera("body", r_body, body_visible, y), "ee": ScriptedCamera("ee", r_ee, ee_visible, y)}
     agent = GrabberAgent(sc.uavs[0], veh, cams, bus, KNOW, 20.0, initial_guess_W=np.array([8.0, 0, 6.0]),
                          wait_for_report=wait)
     bus.register("tracker")
@@ -343,3 +343,55 @@ def test_lining_up_gives_way_to_circling_when_the_ball_sets_off_across_the_line_
     states = _states(agent)
     assert states[-2:] == ["align", "track_ball"] and "approach" not in states
     assert "off the line of sight" in agent.log[-1][1]
+
+
+class DroneAndBallCamera(ScriptedCamera):
+    """A :class:`ScriptedCamera` that also finds the ball's drone, its rod's length above it, in
+    every frame, and misses the ball in every third."""
+
+    def observe(self, t):
+        obs = super().observe(t)
+        if obs is None:
+            return None
+        r = self.r(t)
+        w = K.fx * KNOW.drone_width_m / r
+        v = K.cy - K.fy * KNOW.rod_length_m / r
+        box = (K.cx - w / 2, v - w / 4, K.cx + w / 2, v + w / 4, 0.9)
+        frame = round(t * 30)
+        return CameraObservation(obs.t, obs.camera, () if frame % 3 == 0 else obs.detections, K, obs.R_WC,
+                                 obs.p_W, drone_boxes=(box,), drone_checked=True, R_WB=obs.R_WB, p_WB=obs.p_WB)
+
+
+def test_a_ball_missed_for_a_frame_is_still_the_target_while_its_drone_is_in_view(make_scenario):
+    # At 3.5 m the ball is well inside the switch's range: a frame in which the detector misses
+    # it must not hand the guidance to the drone's box (a range from its width, known to 25 %).
+    agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: False, wait=False,
+                             body_camera=DroneAndBallCamera("body", lambda t: 3.5, lambda t: True))
+    targets = []
+
+    def watch(t):
+        if agent.state == GrabberState.TRACK:
+            targets.append(agent.switch.current.value)
+
+    _run(agent, veh, 0.0, 4.0, before=watch)
+    ball_since = targets.index("ball")
+    assert len(targets) - ball_since > 200
+    assert set(targets[ball_since:]) == {"ball"}
+
+
+def test_a_ball_lost_from_view_as_it_comes_in_while_lining_up_backs_the_grabber_off(make_scenario):
+    # Lined up behind a receding ball that turns round and comes back at 3 m/s: the end-effector
+    # camera loses it 2 m out.  Its coasting track still says where it is going: inside the
+    # minimum range the grabber backs off, rather than holding station on a ball about to hit
+    # the ring (moving trial 23: struck by the rod 1.5 s after the camera lost it).
+    def r(t):
+        return 2.8 + 0.8 * min(max(t - 6.0, 0.0), 3.0) - 3.0 * max(t - 9.0, 0.0)
+
+    lost_t = 9.0 + (5.2 - 2.0) / 3.0
+    agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: t < 8.0,
+                             ee_visible=lambda t: 7.5 < t < lost_t, r_body=r, r_ee=r, wait=False)
+    _run(agent, veh, 0.0, lost_t + 1.0)
+    states = _states(agent)
+    assert "approach" not in states and states[-1] == "backoff"
+    t_back, why = agent.log[-1]
+    assert "coasting" in why and lost_t < t_back < lost_t + 0.6

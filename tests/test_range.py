@@ -11,7 +11,7 @@ from aircatch.geometry.pinhole import (intrinsics_from_fovy, pixel_ray, project,
 from aircatch.geometry.rotations import euler_to_matrix
 from aircatch.messages import BallTrack, TrackState
 from aircatch.perception.range import (ball_in_camera, estimate_ball, estimate_from_track,
-                                       range_from_diameter, range_sigma)
+                                       range_from_diameter, range_sigma, rotated_image_circle)
 
 K = intrinsics_from_fovy(640, 480, 43.3)
 D = 0.18  # m, the ball
@@ -112,3 +112,22 @@ def test_impossible_diameter_is_an_error(d):
         range_from_diameter(d, K.fy, D)
     with pytest.raises(InvalidStateError):
         ball_in_camera(K, 320.0, 240.0, d, D)
+
+
+@pytest.mark.parametrize("pitch_deg, yaw_deg", [(20.0, 0.0), (-15.0, 10.0), (35.0, -25.0)])
+def test_a_turned_camera_sees_the_sphere_as_geometry_images_it(pitch_deg, yaw_deg):
+    # A ball 6 m off, 12 degrees right and 30 degrees below a camera's axis, seen again by the
+    # camera turned about its centre: the circle that camera would image, not the old circle moved.
+    p_C = 6.0 * np.array([np.sin(np.radians(12)), np.sin(np.radians(30)), 1.0]) / np.linalg.norm(
+        [np.sin(np.radians(12)), np.sin(np.radians(30)), 1.0])
+    R_NC = euler_to_matrix(0.0, np.radians(pitch_deg), np.radians(yaw_deg))
+    before = sphere_image_circle(K, np.eye(3), np.zeros(3), p_C, D)
+    after = sphere_image_circle(K, np.eye(3), np.zeros(3), R_NC @ p_C, D)
+    got = rotated_image_circle(K, *before, R_NC)
+    assert got == pytest.approx(after, abs=0.02)
+    assert np.linalg.norm(ball_in_camera(K, *got, D)) == pytest.approx(6.0, rel=1e-3)
+
+
+def test_a_sphere_behind_the_turned_camera_is_an_error():
+    with pytest.raises(InvalidStateError):
+        rotated_image_circle(K, K.cx, K.cy, 20.0, euler_to_matrix(0.0, np.pi, 0.0))

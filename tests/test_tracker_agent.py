@@ -54,3 +54,51 @@ def test_a_ball_close_below_never_draws_the_tracker_down_to_the_target_drone(mak
     # at the altitude loop's rate towards it.
     for c in late:
         assert c.v_B[2] >= (floor - 6.0) - 0.2
+
+
+class SinkingBallCamera:
+    """Sees the ball 8 m ahead, first 3 m below the camera, sinking down the image at
+    ``rate_px_s`` until ``gone_t``; nothing after."""
+
+    def __init__(self, name, rate_px_s, gone_t):
+        self.name, self.rate, self.gone_t = name, rate_px_s, gone_t
+        self.next_t = 0.0
+
+    def observe(self, t):
+        if t + 1e-9 < self.next_t:
+            return None
+        self.next_t += 1 / 30
+        dets = ()
+        if t < self.gone_t:
+            d = 2 * K.fy * math.tan(math.asin(0.09 / math.hypot(8.0, 3.0)))
+            dets = (BallDetection(t, K.cx, K.cy + K.fy * 3.0 / 8.0 + self.rate * t, d, 1.0, False,
+                                  np.eye(2) * 0.25, 0.3),)
+        return CameraObservation(t, self.name, dets, K, R_BC_FORWARD, np.array([0.0, 0.0, 6.0]),
+                                 R_WB=np.eye(3), p_WB=np.array([0.0, 0.0, 6.0]))
+
+
+def test_a_ball_lost_from_view_is_not_chased_down_its_coasting_prediction(make_scenario):
+    """Its track's rates run on after the last detection (hundreds of pixels a second down the
+    image): guided on them, the tracker dived after a ball it no longer saw, into the target
+    (collaborative_windy trial 49).  Until the ball is seen again it holds station."""
+    sc = make_scenario(uavs=[{"name": "tracker", "role": "tracker", "cameras": [{"name": "cam", "pitch_up_deg": -20.0}]}],
+                       comms=CommsConfig(drop_rate=0.0, latency_jitter_s=0.0).model_dump())
+    bus = MessageBus(sc.comms, np.random.default_rng(0))
+    veh = RecordingVehicle()
+    agent = TrackerAgent(sc.uavs[0], veh, {"cam": SinkingBallCamera("cam", 60.0, 1.5)}, bus, KNOW, 20.0,
+                         arena_size=(60.0, 40.0))
+    bus.register("grabber")
+    t = 0.0
+    while t < 2.5:
+        agent.tick(t)
+        if veh.flight_mode == FlightMode.TAKEOFF:
+            veh.flight_mode = FlightMode.HOLD
+        t = round(t + 0.01, 6)
+    assert agent.state == TrackerState.TRACK
+    seeing = [c for c in veh.commands if 1.0 < c.t < 1.5]
+    coasting = [c for c in veh.commands if c.t > 1.6]
+    assert seeing and coasting
+    # While it saw the ball sink, the tracker followed it down; unseen, it holds its height.
+    assert max(c.v_B[2] for c in seeing) < -0.2
+    for c in coasting:
+        assert abs(c.v_B[2]) < 0.05 and abs(c.yaw_rate) < 1e-6

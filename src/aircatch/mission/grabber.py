@@ -22,7 +22,7 @@ from aircatch.errors import AircatchError
 from aircatch.guidance.image_pd import ImageTarget, add_target_velocity, camera_to_heading_frame, image_pd
 from aircatch.guidance.path_alignment import course_bearing_error, orbit_velocity
 from aircatch.guidance.target_switch import TargetSwitch, VisualTarget
-from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, PositionCommand
+from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, PositionCommand, TrackState
 from aircatch.mission.agent import Agent, image_target
 from aircatch.vehicle.interface import FlightMode
 
@@ -295,25 +295,27 @@ class GrabberAgent(Agent):
             return
         if body.drone_seen:
             self._seen_body_t = t
-        ball_r = body.estimate.range_m if body.seen and body.estimate is not None else None
+        if body.seen and body.estimate.range_m < self.mc.track_min_range_m:
+            self._start_backoff(t, f"ball {body.estimate.range_m:.2f} m from the body camera while tracking")
+            return
+        # A ball missed for a frame or two is still the ball for the target switch: a coasting
+        # track keeps it on the ball, or every missed detection within the ball's range would
+        # hand the guidance to the drone's box (its range from a width known to 25 %).
+        ball_r = body.estimate.range_m if _held(body.track) and body.estimate is not None else None
         drone_r = None
         if body.drone_seen:
             drone_r = body.obs.intrinsics.fx * self.know.drone_width_m / max(body.drone.d, 1.0)
         target = self.switch.update(ball_r, drone_r)
-        coasting = False
-        if ball_r is not None and ball_r < self.mc.track_min_range_m:
-            self._start_backoff(t, f"ball {ball_r:.2f} m from the body camera while tracking")
+        if target != VisualTarget.DRONE and not body.seen and t - self._seen_body_t > self.mc.lost_timeout_s:
+            self._lost(t)
             return
         if target == VisualTarget.NONE:
-            if t - self._seen_body_t > self.mc.lost_timeout_s:
-                self._lost(t)
-                return
             if body.track is not None and body.estimate is not None:
-                target = VisualTarget.BALL  # coasting: keep guiding on the prediction
-                coasting = True
+                target = VisualTarget.BALL  # a tentative track: keep guiding on the prediction
             else:
                 self.send(BodyVelocityCommand(t, np.zeros(3), 0.0))
                 return
+        coasting = target == VisualTarget.BALL and not body.seen
         K = body.obs.intrinsics
         if target == VisualTarget.DRONE:
             # Guide on the drone, aiming at where its ball hangs: the rod's length below it.
@@ -354,6 +356,12 @@ class GrabberAgent(Agent):
             self.set_state(t, GrabberState.TRACK, "end-effector camera lost the ball")
             return
         if not ee.seen:
+            # A ball lost from the end-effector camera close in is most often one that came too
+            # close for it (the camera's near limit): the coasting track still tells which.
+            along = self._ring_offset(ee)[1]
+            if along < self.mc.align_min_range_m:
+                self._start_backoff(t, f"ball unseen, coasting {along:.2f} m from the ring while lining up")
+                return
             # A coasting track's prediction is no measurement: keep station on the ball's
             # last known motion until it is seen again.
             fresh = self._fresh_estimate(t)
@@ -424,20 +432,10 @@ class GrabberAgent(Agent):
         to_go = max(self._last_ee_range - self._switch_ahead_of_ee_cam, 0.0)
         self._ball_due_t = t + to_go / max(speed, _MIN_CLOSING_MPS)
 
-    def _terminal(self, t, st, ee, closing: bool) -> tuple[float, float, float]:
-        """Line the ring up with the ball and, when ``closing``, put it through at the closing
-        speed; returns the distance of the ball from the run-in line through the ring (m), its
-        distance ahead of the ring along that line (m) and the speed commanded along it
-        relative to the ball (m/s).
-
-        The ball's offset from the ring centre is taken in the world frame, from the
-        end-effector camera's range-and-bearing estimate and its pose at the frame, so the
-        vehicle's own pitching does not enter the error.  The command is the ball's velocity
-        (world filter, in the velocity loop's frame: guidance/ball_feedforward.py) plus a
-        correction across the basket's axis, and along it either the closing speed or a P term
-        holding the alignment range.  The heading turns the basket
-        towards the ball (eq. 1 in bearing form).
-        """
+    def _ring_offset(self, ee) -> tuple[np.ndarray, float, np.ndarray, float]:
+        """The end-effector camera's ball estimate relative to the ring: its offset across the
+        level run-in line (m, world), its distance ahead of the ring along it (m), the line's
+        direction and the vehicle's heading at the frame (rad)."""
         est, obs = ee.estimate, ee.obs
         if obs.R_WB is None or obs.p_WB is None:
             raise AircatchError(f"camera {obs.camera}: the observation does not carry the vehicle pose "
@@ -460,7 +458,25 @@ class GrabberAgent(Agent):
         # the vehicle's pitch and couple the vertical loop to the horizontal one.)
         fwd = np.array([cf, sf, 0.0])
         along = float(e @ fwd)
-        across = e - fwd * along
+        return e - fwd * along, along, fwd, yaw_f
+
+    def _terminal(self, t, st, ee, closing: bool) -> tuple[float, float, float]:
+        """Line the ring up with the ball and, when ``closing``, put it through at the closing
+        speed; returns the distance of the ball from the run-in line through the ring (m), its
+        distance ahead of the ring along that line (m) and the speed commanded along it
+        relative to the ball (m/s).
+
+        The ball's offset from the ring centre is taken in the world frame, from the
+        end-effector camera's range-and-bearing estimate and its pose at the frame, so the
+        vehicle's own pitching does not enter the error.  The command is the ball's velocity
+        (world filter, in the velocity loop's frame: guidance/ball_feedforward.py) plus a
+        correction across the basket's axis, and along it either the closing speed or a P term
+        holding the alignment range.  The heading turns the basket
+        towards the ball (eq. 1 in bearing form).
+        """
+        est, obs = ee.estimate, ee.obs
+        across, along, fwd, yaw_f = self._ring_offset(ee)
+        p_WB = obs.p_WB
         c, s = math.cos(st.yaw), math.sin(st.yaw)
         # All three axes, in the velocity loop's frame (guidance/ball_feedforward.py).  Across
         # the line low-passed less than while tracking: the ball's apparent velocity carries
@@ -583,3 +599,8 @@ class GrabberAgent(Agent):
     def _heading_speed(st, v_W: np.ndarray) -> float:
         """The component of v_W along the vehicle's heading (m/s)."""
         return float(v_W[0] * math.cos(st.yaw) + v_W[1] * math.sin(st.yaw))
+
+
+def _held(track) -> bool:
+    """A track confirmed by detections, seen in this frame or coasting since."""
+    return track is not None and track.state in (TrackState.CONFIRMED, TrackState.COASTING)

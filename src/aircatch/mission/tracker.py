@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from aircatch.guidance.image_pd import add_target_velocity, camera_to_heading_frame, image_pd
+from aircatch.guidance.image_pd import ImageTarget, add_target_velocity, camera_to_heading_frame, image_pd
 from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, PositionCommand
 from aircatch.mission.agent import Agent, image_target
 from aircatch.vehicle.interface import FlightMode
@@ -183,12 +183,24 @@ class TrackerAgent(Agent):
         K = view.obs.intrinsics
         # The ball held below the image centre: the tracker stays above it, out of the grabber's way.
         aim_v = K.cy + K.fy * self.tc.height_above_ball_m / self.tc.standoff_m
-        cmd = image_pd(image_target(view), K, self.cfg.guidance, self.tc.standoff_m, aim_px=(K.cx, aim_v))
+        tgt = image_target(view)
+        if not view.seen:
+            # A coasted track's rates run on unchecked: 1300 px below the image in 3 s, with the
+            # ball's range held and the guidance diving after it into the target
+            # (collaborative_windy trial 49).  Hold station on the ball's fed-forward velocity
+            # until the ball is seen again.
+            tgt = ImageTarget(K.cx, aim_v, 0.0, 0.0, self.tc.standoff_m, 0.0)
+        cmd = image_pd(tgt, K, self.cfg.guidance, self.tc.standoff_m, aim_px=(K.cx, aim_v))
         w = self.perception.world
         p_ball, v_ball = w.estimate(t)[:2] if w.initialised else (None, np.zeros(3))
         v_ball = self.low_passed_ball_velocity(t, v_ball, self.tc.ball_velocity_filter_s)
         cmd = add_target_velocity(camera_to_heading_frame(cmd, view.R_WV, st.yaw, t), v_ball, st.yaw)
-        self.send(cmd if p_ball is None else self._above_the_drone(cmd, st.p_W[2], p_ball[2]))
+        if p_ball is not None:
+            # The floor from the higher of the ball's last measured height and its extrapolation:
+            # the filter's climb rate, run on through a gap, would take the floor down with it.
+            z_ball = max(p_ball[2], w.estimate(w.last_update_t)[0][2])
+            cmd = self._above_the_drone(cmd, st.p_W[2], z_ball)
+        self.send(cmd)
 
     def _above_the_drone(self, cmd: BodyVelocityCommand, z: float, z_ball: float) -> BodyVelocityCommand:
         """``cmd`` with its climb rate raised to keep the tracker ``min_height_above_drone_m``

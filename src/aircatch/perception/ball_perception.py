@@ -13,7 +13,7 @@ from aircatch.errors import InvalidStateError
 from aircatch.geometry.rotations import level_rotation
 from aircatch.perception.ball_world_filter import BallWorldFilter
 from aircatch.perception.hanging import HangingCheck, HangingParams, Sighting, rough_position, same_fixed_object
-from aircatch.perception.range import estimate_from_track
+from aircatch.perception.range import estimate_from_track, rotated_image_circle
 from aircatch.perception.tracker import BallTracker, BallTrackerParams, CameraTurn
 
 
@@ -157,8 +157,11 @@ def _box_as_detection(t: float, box) -> BallDetection:
 
 
 def _derotate(K, R_VC: np.ndarray, det: BallDetection) -> BallDetection:
-    """The detection as the level virtual camera would see it (same size and uncertainty)."""
-    ray = R_VC @ np.array([(det.u - K.cx) / K.fx, (det.v - K.cy) / K.fy, 1.0])
-    if ray[2] <= 1e-6:
+    """The detection as the level virtual camera would see it: the sphere imaged again at its
+    new angle off the axis (:func:`aircatch.perception.range.rotated_image_circle`), its size's
+    uncertainty scaled with it and that of its place kept."""
+    try:
+        u, v, d = rotated_image_circle(K, det.u, det.v, det.diameter_px, R_VC)
+    except InvalidStateError:
         return det
-    return replace(det, u=K.fx * ray[0] / ray[2] + K.cx, v=K.fy * ray[1] / ray[2] + K.cy)
+    return replace(det, u=u, v=v, diameter_px=d, diameter_sigma_px=det.diameter_sigma_px * d / det.diameter_px)

@@ -92,6 +92,29 @@ def _ball_in_camera(K: CameraIntrinsics, u: float, v: float, d_px: float,
     return r * (s * math.cos(phi)), r * (s * math.sin(phi)), r * math.cos(theta)
 
 
+def rotated_image_circle(K: CameraIntrinsics, u: float, v: float, d_px: float,
+                         R_NC: np.ndarray) -> tuple[float, float, float]:
+    """The image circle (u, v, d) in px that a camera turned by ``R_NC`` about its own centre
+    (new axes from the old: x_N = R_NC x_C) sees of the sphere imaged as (u, v, d).
+
+    A sphere's image grows off the axis (:func:`aircatch.geometry.pinhole.sphere_ellipse`): by
+    1 / cos(theta) across, more along the radius.  Moving only the centre keeps the old size at
+    the new angle, and the range from that size is off by the ratio of the two growths: 8 % for a
+    camera pitched 20 degrees with the ball at the image centre, over 20 % with the ball near the
+    bottom edge.  So the sphere's direction and angular radius are solved for in the old camera
+    (:func:`ball_in_camera` on a unit sphere: neither depends on its size) and imaged again in
+    the new one.
+    """
+    x, y, z = _ball_in_camera(K, u, v, d_px, 1.0)
+    n = R_NC @ np.array([x, y, z])
+    r = float(np.linalg.norm(n))
+    if not n[2] > 0.0:
+        raise InvalidStateError(f"the sphere imaged at ({u:.1f}, {v:.1f}) px lies behind the turned camera")
+    rho, half = sphere_ellipse(math.acos(min(n[2] / r, 1.0)), math.asin(0.5 / r))
+    phi = math.atan2(n[1], n[0])
+    return K.cx + K.fx * rho * math.cos(phi), K.cy + K.fy * rho * math.sin(phi), 2.0 * K.fy * half
+
+
 def _solve_2x2(a00: float, a01: float, a10: float, a11: float, b0: float, b1: float) -> tuple[float, float]:
     """x of [[a00, a01], [a10, a11]] x = (b0, b1), with LAPACK's arithmetic as numpy's solve
     runs it (OpenBLAS getrf/getrs: partial pivoting, the column scaled by the pivot's
