@@ -37,3 +37,21 @@ def test_non_finite_measurement_is_refused():
         f.update(0.0, np.array([np.nan, 0, 0]), np.eye(3))
     with pytest.raises(InvalidStateError):
         f.estimate(0.0)
+
+
+def test_a_sighting_far_from_the_estimate_is_refused_and_three_in_a_row_restart_the_filter():
+    f = BallWorldFilter()
+    for k in range(60):
+        f.update(k / 30, np.array([5.0, 0.0, 6.0]), np.eye(3) * 0.05 ** 2)
+    # A false detection 20 m off (moving trial 32) leaves the estimate where it was ...
+    f.update(2.0, np.array([-12.0, 9.0, 2.0]), np.eye(3) * 0.1 ** 2)
+    assert f.refused == 1
+    assert f.estimate(2.0)[0] == pytest.approx([5.0, 0.0, 6.0], abs=0.05)
+    # ... one a metre off, within what two cameras' biases make, is fused ...
+    f.update(2.05, np.array([5.0, 1.0, 6.0]), np.eye(3) * 0.05 ** 2)
+    assert f.refused == 1 and f.estimate(2.05)[0][1] > 0.1
+    # ... and when the sightings keep saying the ball is elsewhere, it is the filter that is wrong.
+    for k in range(3):
+        f.update(2.1 + k / 30, np.array([-12.0, 9.0, 2.0]), np.eye(3) * 0.1 ** 2)
+    assert f.refused == 4
+    assert f.estimate(2.2)[0] == pytest.approx([-12.0, 9.0, 2.0], abs=0.05)

@@ -395,3 +395,14 @@ def test_a_ball_lost_from_view_as_it_comes_in_while_lining_up_backs_the_grabber_
     assert "approach" not in states and states[-1] == "backoff"
     t_back, why = agent.log[-1]
     assert "coasting" in why and lost_t < t_back < lost_t + 0.6
+
+
+def test_a_report_of_a_ball_under_the_ground_does_not_fly_the_grabber_into_it(make_scenario):
+    # A wrong estimate (moving trial 32: 4 m under the ground) makes a transit goal no lower than
+    # the guidance floor over the ground beneath the grabber.
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: False, ee_visible=lambda t: False)
+    bus.send(1.0, "tracker", BallReport(1.0, "tracker", np.array([12.0, 0, -4.0]), np.zeros(3), np.eye(3) * 0.1, 1))
+    _run(agent, veh, 1.0, 4.0)
+    assert veh.positions
+    floor = veh.p[2] - veh.lidar_altitude() + agent.cfg.guidance.min_altitude_m
+    assert min(c.p_W[2] for c in veh.positions) == pytest.approx(floor)

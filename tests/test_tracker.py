@@ -213,3 +213,20 @@ def test_a_coasting_track_takes_the_ball_back_at_the_size_it_was_last_seen():
     back = tracker.step(21 * DT, [detection(21 * DT, 420.0, 260.0, 8.5)])
     assert back.state is TrackState.CONFIRMED and back.track_id == 1
     assert abs(back.u - 420.0) < 2.0 and abs(back.d - 8.5) < 1.0
+
+
+def test_a_coasting_track_refuses_a_detection_of_a_size_the_ball_cannot_have():
+    # A far ball (3 px) lost from view: its size's uncertainty grows with the coast until a
+    # 14 px thing near its predicted place fits the Mahalanobis gate.  Taken, it would start the
+    # track's rates from a jump of five times the size (moving trial 32: placed under the ground).
+    tracker = BallTracker()
+    for k in range(10):
+        tracker.step(k * DT, [detection(k * DT, 340.0, 280.0, 3.0)])
+    for k in range(10, 50):
+        track = tracker.step(k * DT, [])
+    assert track.state is TrackState.COASTING
+    other = tracker.step(50 * DT, [detection(50 * DT, 345.0, 284.0, 14.0)])
+    assert other.state is TrackState.COASTING and abs(other.d - 3.0) < 1.0
+    # The ball itself, at its size, is still taken back.
+    back = tracker.step(51 * DT, [detection(51 * DT, 345.0, 284.0, 3.2)])
+    assert back.state is TrackState.CONFIRMED and back.track_id == 1

@@ -150,8 +150,15 @@ class Agent:
         """Fly to a position, unless the guard would change how we fly now (our estimated
         velocity closes on a peer faster than its braking curve allows, or we are inside the
         guard distance): then as the velocity the autopilot's position loop would ask for (P on
-        the position and heading errors), filtered by the guard like any velocity command."""
+        the position and heading errors), filtered by the guard like any velocity command.
+        Never below the guidance floor over the ground beneath us: a goal taken from a wrong
+        ball estimate (moving trial 32: 4 m under the ground) must not fly the UAV into it."""
         st = self.vehicle.state()
+        lidar = self.vehicle.lidar_altitude()
+        ground = st.p_W[2] - lidar if math.isfinite(lidar) else 0.0
+        floor = ground + self.cfg.guidance.min_altitude_m
+        if cmd.p_W[2] < floor:
+            cmd = PositionCommand(cmd.t, np.array([cmd.p_W[0], cmd.p_W[1], floor]), cmd.yaw)
         if not self.guard_acts(cmd.t, st.p_W, st.v_W):
             self.vehicle.send_position(cmd)
             return

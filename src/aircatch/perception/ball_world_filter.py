@@ -10,7 +10,21 @@ import math
 import numpy as np
 
 from aircatch.errors import InvalidStateError
-from aircatch.perception.kalman import KalmanFilter
+from aircatch.perception.kalman import KalmanFilter, chi2_ppf_3
+
+
+# Chi-square probability (3 dof) of the innovation gate on a position: one in ten thousand good
+# measurements is refused, where a wrong one (a false detection taken by a coasting track, a
+# report of another red thing) tens of metres off would otherwise drag the estimate there.
+GATE_PROB = 0.9999
+# 1-sigma (m) of the errors the gate allows for beyond the covariances, which take each sighting
+# as independent: two cameras' (or two UAVs') estimates of the ball disagree by their range
+# biases and pose errors, decimetres that never average out, and at 30 Hz the filter's own
+# covariance soon shrinks below them.  Measurements some 2.3 m off are refused.
+GATE_FLOOR_M = 0.5
+# This many refused measurements in a row restart the filter at the last of them: it is the
+# filter that is wrong then (started on a false sighting, or the ball has jumped: knocked off).
+RESTART_AFTER = 3
 
 
 class BallWorldFilter:
@@ -28,6 +42,10 @@ class BallWorldFilter:
         self.kf: KalmanFilter | None = None
         self.t: float | None = None
         self.last_update_t: float | None = None
+        self._gate = chi2_ppf_3(GATE_PROB)
+        self._refused_in_a_row = 0
+        # Measurements refused by the innovation gate, all told.
+        self.refused = 0
 
     @property
     def initialised(self) -> bool:
@@ -58,10 +76,7 @@ class BallWorldFilter:
         if not (np.all(np.isfinite(p_W)) and np.all(np.isfinite(cov_p))):
             raise InvalidStateError("ball measurement holds a non-finite value")
         if self.kf is None:
-            self.kf = KalmanFilter(np.concatenate([p_W, v_W if v_W is not None else np.zeros(3)]),
-                                   np.diag([*np.diag(cov_p), *([4.0] * 3 if cov_v is None else np.diag(cov_v))]),
-                                   np.hstack([np.eye(3), np.zeros((3, 3))]))
-            self.t, self.last_update_t = t, t
+            self._start(t, p_W, cov_p, v_W, cov_v)
             return
         if t < self.t:
             age = self.t - t
@@ -71,6 +86,13 @@ class BallWorldFilter:
                 (np.eye(3) * 1.0 if v_W is None else (cov_v if cov_v is not None else np.eye(3))) * age * age
             t = self.t
         self._predict_to(t)
+        if not self._fits(t, p_W, cov_p):
+            self._refused_in_a_row += 1
+            self.refused += 1
+            if self._refused_in_a_row >= RESTART_AFTER:
+                self._start(t, p_W, cov_p, v_W, cov_v)
+            return
+        self._refused_in_a_row = 0
         if v_W is not None and cov_v is not None:
             H = np.eye(6)
             R = np.zeros((6, 6))
@@ -80,6 +102,21 @@ class BallWorldFilter:
             # x = x + K (z - H x) ; P = (I - K H) P
             self.kf.update(p_W, R=cov_p, H=np.hstack([np.eye(3), np.zeros((3, 3))]))
         self.last_update_t = t
+
+    def _start(self, t: float, p_W: np.ndarray, cov_p: np.ndarray, v_W: np.ndarray | None,
+               cov_v: np.ndarray | None) -> None:
+        self.kf = KalmanFilter(np.concatenate([p_W, v_W if v_W is not None else np.zeros(3)]),
+                               np.diag([*np.diag(cov_p), *([4.0] * 3 if cov_v is None else np.diag(cov_v))]),
+                               np.hstack([np.eye(3), np.zeros((3, 3))]))
+        self.t, self.last_update_t = t, t
+        self._refused_in_a_row = 0
+
+    def _fits(self, t: float, p_W: np.ndarray, cov_p: np.ndarray) -> bool:
+        """Whether a position measured at t lies inside the innovation gate of the estimate
+        predicted to then: y' S^-1 y <= gate, y = p - p_pred, S = P_pp + R + floor^2 I."""
+        p, _, cov = self.estimate(t)
+        y = np.asarray(p_W, float) - p
+        return float(y @ np.linalg.solve(cov + cov_p + np.eye(3) * GATE_FLOOR_M ** 2, y)) <= self._gate
 
     def estimate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(p_W, v_W, cov_p) predicted to time t, without changing the filter."""

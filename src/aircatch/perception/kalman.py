@@ -10,6 +10,14 @@ step, and its bookkeeping copies cost more per call than the 6x6 algebra.
 from __future__ import annotations
 
 import numpy as np
+from scipy.special import gammaincinv
+
+
+def chi2_ppf_3(p: float) -> float:
+    """Quantile of the chi-square distribution with 3 degrees of freedom, for the filters'
+    association and innovation gates: scipy.stats.chi2.ppf's own formula, without importing
+    scipy.stats (seconds, before a mission's first step)."""
+    return float(2 * gammaincinv(1.5, p))
 
 
 class KalmanFilter:

@@ -20,24 +20,18 @@ are the apparent ones in the current camera, own turn included, as eqs. 1-2 take
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import gammaincinv
 
 from aircatch.errors import InvalidStateError
 from aircatch.messages import BallDetection, BallTrack, CameraIntrinsics, TrackState
-from aircatch.perception.kalman import KalmanFilter
+from aircatch.perception.kalman import KalmanFilter, chi2_ppf_3
 
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])
 # Homogeneous scale at or below which a turned direction is behind the camera.
 _BEHIND = 1e-6
-
-
-def _chi2_ppf_3(p: float) -> float:
-    """Quantile of the chi-square distribution with 3 degrees of freedom: scipy.stats.chi2.ppf's
-    own formula, without importing scipy.stats (seconds, before a mission's first step)."""
-    return float(2 * gammaincinv(1.5, p))
 
 
 @dataclass(frozen=True)
@@ -99,8 +93,8 @@ class BallTracker:
 
     def __init__(self, params: BallTrackerParams | None = None) -> None:
         self.params = params or BallTrackerParams()
-        self._gate = _chi2_ppf_3(self.params.gate_prob)
-        self._coast_gate = _chi2_ppf_3(self.params.coast_gate_prob)
+        self._gate = chi2_ppf_3(self.params.gate_prob)
+        self._coast_gate = chi2_ppf_3(self.params.coast_gate_prob)
         self._kf: KalmanFilter | None = None
         self._t: float | None = None
         self._next_id = 1
@@ -228,12 +222,19 @@ class BallTracker:
         return R
 
     def _associate(self, detections: list[BallDetection]) -> BallDetection | None:
-        """Nearest detection in Mahalanobis distance inside the chi-square gate."""
+        """Nearest detection in Mahalanobis distance inside the chi-square gate; while coasting,
+        only one of a size the ball could have (:meth:`_size_ratio`): the diameter's variance
+        grows with the coast until a thing five times the ball's size fits the gate (moving
+        trial 32: a 13.8 px false detection taken by a 2.6 px track, whose rates then ran
+        thousands of pixels off and placed the ball under the ground)."""
         kf = self._kf
-        gate = self._coast_gate if self._state is TrackState.COASTING else self._gate
+        coasting = self._state is TrackState.COASTING
+        gate = self._coast_gate if coasting else self._gate
         best, best_m2 = None, gate
         HPH = _H @ kf.P @ _H.T
         for det in detections:
+            if coasting and self._size_ratio(det) > np.log(self.params.reacquire_size_ratio):
+                continue
             # y = z - H x ;  S = H P H' + R ;  m^2 = y' S^-1 y
             y = np.array([det.u, det.v, det.diameter_px]) - _H @ kf.x
             m2 = float(y @ np.linalg.solve(HPH + self._R(det), y))
@@ -249,10 +250,14 @@ class BallTracker:
         p = self.params
         if t - self._t_seen < p.reacquire_after_s or not detections:
             return None
+        best = min(detections, key=lambda det: (self._size_ratio(det), -det.score))
+        return best if self._size_ratio(best) <= np.log(p.reacquire_size_ratio) else None
+
+    def _size_ratio(self, det: BallDetection) -> float:
+        """|log| of the detection's diameter over the nearer of the track's predicted and last
+        seen diameters."""
         refs = (float(self._kf.x[2]), self._d_seen)
-        ratio = lambda det: min(abs(np.log(max(det.diameter_px, 1e-6) / d)) for d in refs)  # noqa: E731
-        best = min(detections, key=lambda det: (ratio(det), -det.score))
-        return best if ratio(best) <= np.log(p.reacquire_size_ratio) else None
+        return min(abs(math.log(max(det.diameter_px, 1e-6) / d)) for d in refs)
 
     def _restart(self, det: BallDetection) -> None:
         """Put the state at a re-acquired detection with the uncertainty of a new track."""
