@@ -156,3 +156,30 @@ def test_a_camera_pitched_down_places_the_ball_at_its_range_anywhere_in_its_imag
     assert view.seen
     assert view.estimate.range_m == pytest.approx(7.0, rel=0.01)
     assert np.linalg.norm(view.estimate.p_W - ball) < 0.07
+
+
+def test_the_grabber_takes_the_ring_where_the_basket_has_it(make_scenario):
+    # The end-effector camera looks out of the basket pitched by its own pitch_up_deg against the
+    # basket's axis, on which the ring lies: a ball at the world's ring centre is on the run-in
+    # line at the ring (taken on the optical axis, the ring sat 2.5 cm under its place).
+    from aircatch.experiments.mission_run import MissionRun
+    from aircatch.messages import BallEstimate
+    from aircatch.perception.ball_perception import CameraView
+
+    run = MissionRun(make_scenario(), 0)
+    g = run.grabber
+    v = run.sim.vehicles[g.name]
+    v.arm_and_takeoff(5.0)
+    v.set_arm_extension(g.arm_out)
+    run.sim.run_for(6.0)
+    uav = run.scenario.uavs[0]
+    cam = next(c for c in uav.cameras if c.name == g.ee_cam)
+    pose = CameraMountModel(cam, uav.manipulator).pose(v.state(), run.sim.world.arm_extension(g.name))
+    ring, _ = run.sim.world.ee_pose(g.name)
+    assert cam.pitch_up_deg != 0.0
+    K = intrinsics_from_fovy(cam.width, cam.height, cam.fovy_deg)
+    obs = CameraObservation(run.sim.t, g.ee_cam, (), K, pose.R_WC, pose.p_W, R_WB=pose.R_WB, p_WB=pose.p_WB)
+    p_C = pose.R_WC.T @ (ring - pose.p_W)
+    est = BallEstimate(run.sim.t, float(np.linalg.norm(p_C)), 0.01, 0.0, p_C, np.eye(3) * 1e-4, ring, np.eye(3) * 1e-4)
+    across, along, _, _ = g._ring_offset(CameraView(obs, None, est))
+    assert np.linalg.norm(across) < 0.002 and abs(along) < 0.002

@@ -19,11 +19,13 @@ from dataclasses import replace
 import numpy as np
 
 from aircatch.errors import AircatchError
+from aircatch.geometry.rotations import camera_rotation
 from aircatch.guidance.image_pd import ImageTarget, add_target_velocity, camera_to_heading_frame, image_pd
 from aircatch.guidance.path_alignment import course_bearing_error, orbit_velocity
 from aircatch.guidance.target_switch import TargetSwitch, VisualTarget
 from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, PositionCommand, TrackState
 from aircatch.mission.agent import Agent, image_target
+from aircatch.sensors.camera_pose import EE_CAMERA_AHEAD_OF_BASE_M
 from aircatch.vehicle.interface import FlightMode
 
 # Body radius of our UAV and of the target drone, propellers included (m): for the clearance.
@@ -79,7 +81,14 @@ class GrabberAgent(Agent):
         cams = {c.name: c for c in self.cfg.cameras}
         # The ring's centre lies this far ahead of the end-effector camera along the basket's
         # axis (m): the camera sits just in front of the base.
-        self._ring_ahead_of_ee_cam = m.basket_depth_m - 0.03 - cams[self.ee_cam].position_m[0]
+        ee = cams[self.ee_cam]
+        self._ring_ahead_of_ee_cam = m.basket_depth_m - EE_CAMERA_AHEAD_OF_BASE_M - ee.position_m[0]
+        # ... and here in the camera's own axes (m): on the basket's axis, which the camera, pitched
+        # inside the basket by its pitch_up_deg, does not look along.  Taken on the optical axis,
+        # the ring was placed 2.5 cm under its place (12 deg over 0.12 m) and every run-in aimed
+        # the ball that much low in it (moving: 2.7 cm on average over 30 trials).
+        self._ring_in_ee_cam = camera_rotation(ee.pitch_up_deg).T @ np.array(
+            [self._ring_ahead_of_ee_cam, -ee.position_m[1], -ee.position_m[2]])
         # Where the ball's centre is when the grab switch at the basket's floor closes.
         self._switch_ahead_of_ee_cam = self._ring_ahead_of_ee_cam - m.basket_depth_m + m.switch_gap_m \
             + self.know.ball_diameter_m / 2
@@ -443,7 +452,7 @@ class GrabberAgent(Agent):
         # Everything below is of the frame's exposure, and all of it estimated by this UAV: the
         # ball's place comes from the same camera pose as the ring's, so the vehicle's own
         # position error cancels in their difference.
-        ring_W = obs.p_W + obs.R_WC[:, 2] * self._ring_ahead_of_ee_cam
+        ring_W = obs.p_W + obs.R_WC @ self._ring_in_ee_cam
         # Where the ring would be with the vehicle level: 1 m ahead of the centre of mass, the
         # ring rises and sinks by 17 cm per 10 degrees of pitch, and a loop closed on that
         # would fight the vehicle's own acceleration.
