@@ -301,6 +301,8 @@ def test_minimum_ranges_above_their_setpoints_are_rejected_by_name(make_scenario
         _grabber(make_scenario, lambda t: False, lambda t: False, align_min_range_m=2.5)
     with pytest.raises(ScenarioError, match="path_realign_deg"):
         _grabber(make_scenario, lambda t: False, lambda t: False, path_realign_deg=10.0)
+    with pytest.raises(ScenarioError, match="approach_abort_across_m"):
+        _grabber(make_scenario, lambda t: False, lambda t: False, approach_abort_across_m=0.05)
 
 
 def test_no_run_in_on_a_ball_flying_away_from_the_ring_until_it_comes_back(make_scenario):
@@ -406,3 +408,20 @@ def test_a_report_of_a_ball_under_the_ground_does_not_fly_the_grabber_into_it(ma
     assert veh.positions
     floor = veh.p[2] - veh.lidar_altitude() + agent.cfg.guidance.min_altitude_m
     assert min(c.p_W[2] for c in veh.positions) == pytest.approx(floor)
+
+
+def test_a_run_in_with_the_ball_drifting_off_its_line_is_abandoned(make_scenario):
+    # Lined up on a still ball, the run-in starts; then the ball sets off sideways at 1 m/s (a
+    # target turning round, a gust): past 0.25 m off the line the ring cannot make up the
+    # offset before it arrives, and the grabber backs off instead of flying on into it.
+    drift_from = [math.inf]
+    agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: t < 8.0, ee_visible=lambda t: t > 7.5,
+                             r_body=lambda t: 2.8, r_ee=lambda t: 2.8, wait=False,
+                             y=lambda t: 1.0 * max(t - drift_from[0], 0.0))
+    t = _run(agent, veh, 0.0, 10.0)
+    start = next(ts for ts, s in agent.log if s.startswith("approach"))
+    drift_from[0] = t + 0.2
+    _run(agent, veh, t, 12.0)
+    back = [(ts, s) for ts, s in agent.log if s.startswith("backoff")]
+    assert back and "off the run-in line" in back[0][1]
+    assert start < t and drift_from[0] < back[0][0] < drift_from[0] + 0.5

@@ -633,6 +633,11 @@ class GrabberMissionConfig(StrictModel):
     # line (a target turning round at its line's end outruns the stand-off's range loop): the
     # grabber backs off rather than meet it off the line.
     align_min_range_m: Pos = 1.2
+    # A run-in on which the ball lies further than this (m) off the line is abandoned: the
+    # correction across the line (align_gain) cannot bring it into the ring (7 cm between ball
+    # and rim) in the second left, and flown on, the ring meets it on a claw or the propellers
+    # meet it (collaborative_windy trial 47: 0.45 m off as the target turned round).
+    approach_abort_across_m: Pos = 0.25
     # Time constant of the low-pass on the ball velocity fed forward (s) ...
     ball_velocity_filter_s: Pos = 1.0
     # ... and in the terminal phase (s), where the end-effector camera sees the ball from a
@@ -681,6 +686,9 @@ class GrabberMissionConfig(StrictModel):
         if self.align_min_range_m >= self.align_range_m:
             raise ValueError(f"align_min_range_m ({self.align_min_range_m}) must be below align_range_m "
                              f"({self.align_range_m}): the ring is held at the one and backs off inside the other")
+        if self.approach_abort_across_m <= self.align_tolerance_m:
+            raise ValueError(f"approach_abort_across_m ({self.approach_abort_across_m}) must be above "
+                             f"align_tolerance_m ({self.align_tolerance_m}): a run-in would be abandoned as it starts")
         return self
 
 

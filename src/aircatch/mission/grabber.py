@@ -436,7 +436,10 @@ class GrabberAgent(Agent):
                 self.send(BodyVelocityCommand(t, self.last_command.v_B, 0.0))
             return
         self._last_ee_range = ee.estimate.range_m
-        speed = self._terminal(t, st, ee, closing=True)[2]
+        across, _, speed = self._terminal(t, st, ee, closing=True)
+        if across > self.mc.approach_abort_across_m:
+            self._start_backoff(t, f"ball {across:.2f} m off the run-in line")
+            return
         # When the ball reaches the basket's switch at the speed it is closing at now.
         to_go = max(self._last_ee_range - self._switch_ahead_of_ee_cam, 0.0)
         self._ball_due_t = t + to_go / max(speed, _MIN_CLOSING_MPS)
