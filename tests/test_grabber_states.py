@@ -11,7 +11,7 @@ from aircatch.config.models import CommsConfig
 from aircatch.errors import ScenarioError
 from aircatch.geometry.pinhole import intrinsics_from_fovy
 from aircatch.geometry.rotations import R_BC_FORWARD
-from aircatch.messages import BallDetection, BallReport, CameraObservation, GrabReport, VehicleState
+from aircatch.messages import BallDetection, BallReport, CameraObservation, GrabReport, PeerState, VehicleState
 from aircatch.mission.agent import TargetKnowledge
 from aircatch.mission.comms import MessageBus
 from aircatch.mission.grabber import GrabberAgent, GrabberOutcome, GrabberState
@@ -425,3 +425,30 @@ def test_a_run_in_with_the_ball_drifting_off_its_line_is_abandoned(make_scenario
     back = [(ts, s) for ts, s in agent.log if s.startswith("backoff")]
     assert back and "off the run-in line" in back[0][1]
     assert start < t and drift_from[0] < back[0][0] < drift_from[0] + 0.5
+
+
+def test_after_the_grab_the_grabber_levels_out_of_a_peers_column_before_it_lands(make_scenario):
+    # The autopilot's descent is filtered by no guard: with the tracker 1.5 m beside it (coming
+    # down over the target, collaborative trial 96), the grabber first moves level away from it.
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False)
+    t = _run(agent, veh, 0.0, 10.0)
+    assert agent.state == GrabberState.APPROACH
+    veh.switch = True
+    t = _run(agent, veh, t, t + 0.6)
+    assert agent.state == GrabberState.EGRESS
+
+    def tracker_beside(tt):
+        # Broadcast at 10 Hz, as the peers' own-state stream.
+        if abs(tt * 10 - round(tt * 10)) < 1e-6:
+            bus.send(tt, "tracker", PeerState(tt, "tracker", veh.p + np.array([0.0, 1.5, 2.0]), np.zeros(3),
+                                              False, round(tt * 10)))
+
+    t = _run(agent, veh, t, t + 8.0, before=tracker_beside)
+    assert not veh.landed_called
+    # The last command of each tick is the one flown.
+    flown = {c.t: c for c in veh.commands if c.t > t - 2.0}
+    # Heading +x: away from a peer on its left is to the right, level.
+    assert flown and all(c.v_B[1] < -1.0 and c.v_B[2] == 0.0 for c in flown.values())
+    # Once the peer has gone from its column, it lands.
+    _run(agent, veh, t, t + 5.0)
+    assert veh.landed_called

@@ -15,7 +15,7 @@ from aircatch.messages import BodyVelocityCommand, EventKind, PeerState
 from aircatch.mission.agent import Agent, TargetKnowledge
 from aircatch.mission.comms import MessageBus
 from aircatch.mission.separation import PeerPrediction, PeerTable, guard_velocity
-from aircatch.mission.tracker import landing_escape
+from aircatch.mission.separation import landing_escape
 from aircatch.mission.comms_schema import decode_message, encode_message
 
 CFG = SeparationConfig()

@@ -25,9 +25,13 @@ from aircatch.guidance.path_alignment import course_bearing_error, orbit_velocit
 from aircatch.guidance.target_switch import TargetSwitch, VisualTarget
 from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, PositionCommand, TrackState
 from aircatch.mission.agent import Agent, image_target
+from aircatch.mission.separation import landing_escape
 from aircatch.sensors.camera_pose import EE_CAMERA_AHEAD_OF_BASE_M
 from aircatch.vehicle.interface import FlightMode
 
+# After the grab the grabber lands anyway this long (s) after it began to clear a peer's column:
+# at the guard's 1.5 m/s push, the guard distance's 4 m take under 3 s.
+_CLEAR_LANDING_TIMEOUT_S = 10.0
 # Body radius of our UAV and of the target drone, propellers included (m): for the clearance.
 _OWN_RADIUS = 0.36
 _TARGET_RADIUS = 0.28
@@ -525,7 +529,19 @@ class GrabberAgent(Agent):
         if since > max(stop, self.mc.egress_sink_s) + 1.0:
             self.vehicle.set_arm_extension(0.0)
             self._arm_out_since = None
-            if since > max(stop, self.mc.egress_sink_s) + 3.0:
+            down = max(stop, self.mc.egress_sink_s) + 3.0
+            if since > down:
+                # The descent is the autopilot's, which no guard filters: first level out of a
+                # peer's column (collaborative trial 96: the grabber, carried on at the target's
+                # speed, landed 2.0 m beside the tracker coming down over the target).
+                sep = self.cfg.separation
+                peers = [q.p_W for q in self.peers.predictions(t)] if sep.enabled else []
+                away = landing_escape(st.p_W, st.yaw, peers, sep.guard_distance_m, None, 0.0)
+                if away is not None and since < down + _CLEAR_LANDING_TIMEOUT_S:
+                    v = sep.max_push_mps * away
+                    c, s_ = math.cos(st.yaw), math.sin(st.yaw)
+                    self.send(BodyVelocityCommand(t, np.array([c * v[0] + s_ * v[1], -s_ * v[0] + c * v[1], 0.0]), 0.0))
+                    return
                 self.vehicle.land()
                 self.set_state(t, GrabberState.LAND)
 

@@ -109,3 +109,39 @@ def guard_velocity(v_W: np.ndarray, p_W: np.ndarray, peers: list[PeerPrediction]
             away /= float(np.linalg.norm(away))
         v += min(cfg.push_gain_1ps * (cfg.guard_distance_m - d), cfg.max_push_mps) * away
     return v
+
+
+# Below this horizontal speed (m/s) the target is taken as hovering: its track is a point.
+_TARGET_STILL_MPS = 0.2
+# Below this distance (m) an offset has no direction.
+_NO_OFFSET_M = 1e-6
+
+
+def landing_escape(p_W: np.ndarray, yaw: float, peers_p_W: list[np.ndarray], peer_clearance_m: float,
+                   track: tuple[np.ndarray, np.ndarray] | None, track_clearance_m: float) -> np.ndarray | None:
+    """Unit level direction (world, (3,)) for a UAV at ``p_W`` heading ``yaw`` to move in before
+    it descends, or None when its column is clear: no peer (positions ``peers_p_W``) within
+    ``peer_clearance_m`` of it horizontally, and ``track`` (the target's position and velocity,
+    m and m/s, world) at least ``track_clearance_m`` to the side (from the point, for a target
+    that hovers).  Straight over an obstacle any way out will do: backwards, away from the ball."""
+    back = -np.array([math.cos(yaw), math.sin(yaw)])
+    away, blocked = np.zeros(2), False
+    offsets = [(p_W[:2] - q[:2], peer_clearance_m) for q in peers_p_W]
+    if track is not None:
+        p0, v = track
+        off = p_W[:2] - p0[:2]
+        speed = math.hypot(v[0], v[1])
+        if speed >= _TARGET_STILL_MPS:
+            along = v[:2] / speed
+            off = off - (off @ along) * along
+        offsets.append((off, track_clearance_m))
+    for off, clearance in offsets:
+        h = math.hypot(off[0], off[1])
+        if h < clearance:
+            blocked = True
+            away += off / h if h > _NO_OFFSET_M else back
+    if not blocked:
+        return None
+    n = math.hypot(away[0], away[1])
+    away = away / n if n > _NO_OFFSET_M else back
+    return np.array([away[0], away[1], 0.0])
