@@ -5,7 +5,7 @@ import math
 import numpy as np
 
 from aircatch.config.models import CommsConfig
-from aircatch.messages import BallDetection, CameraObservation
+from aircatch.messages import BallDetection, CameraObservation, GrabReport
 from aircatch.mission.comms import MessageBus
 from aircatch.mission.tracker import TrackerAgent, TrackerState
 from aircatch.vehicle.interface import FlightMode
@@ -102,3 +102,27 @@ def test_a_ball_lost_from_view_is_not_chased_down_its_coasting_prediction(make_s
     assert max(c.v_B[2] for c in seeing) < -0.2
     for c in coasting:
         assert abs(c.v_B[2]) < 0.05 and abs(c.yaw_rate) < 1e-6
+
+
+def test_a_tracker_in_the_autopilots_descent_claims_the_right_of_way(make_scenario):
+    """No guard filters the autopilot's descent, so the tracker cannot give way then: it says so,
+    and a grabber keeping its own course with the ball gives way to it (collaborative trial 96)."""
+    sc = make_scenario(uavs=[{"name": "tracker", "role": "tracker",
+                              "cameras": [{"name": "cam", "position_m": [0.1, 0, 0.0], "pitch_up_deg": -20.0}]}],
+                       comms=CommsConfig(drop_rate=0.0, latency_jitter_s=0.0).model_dump())
+    bus = MessageBus(sc.comms, np.random.default_rng(0))
+    veh = RecordingVehicle()
+    agent = TrackerAgent(sc.uavs[0], veh, {"cam": LowBallCamera("cam", 8.0, 3.0)}, bus, KNOW, 20.0,
+                         arena_size=(60.0, 40.0))
+    bus.register("grabber")
+    t = 0.0
+    while t < 4.0:
+        if t == 2.0:
+            bus.send(t, "grabber", GrabReport(t, "grabber", True, 1))
+        agent.tick(t)
+        if veh.flight_mode == FlightMode.TAKEOFF:
+            veh.flight_mode = FlightMode.HOLD
+        if t == 1.5:
+            assert agent.state == TrackerState.TRACK and not agent.right_of_way
+        t = round(t + 0.01, 6)
+    assert agent.state == TrackerState.LAND and veh.landed_called and agent.right_of_way

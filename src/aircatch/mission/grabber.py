@@ -140,8 +140,9 @@ class GrabberAgent(Agent):
 
     @property
     def right_of_way(self) -> bool:
-        """From lining up to braking with the ball: a sidestep there misses or drops it."""
-        return self.state in (GrabberState.ALIGN, GrabberState.APPROACH, GrabberState.EGRESS)
+        """From lining up to braking with the ball (a sidestep there misses or drops it), and in
+        the autopilot's descent, which no guard filters."""
+        return self.state in (GrabberState.ALIGN, GrabberState.APPROACH, GrabberState.EGRESS, GrabberState.LAND)
 
     def _fresh_estimate(self, t: float):
         w = self.perception.world

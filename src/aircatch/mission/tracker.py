@@ -70,6 +70,12 @@ class TrackerAgent(Agent):
     def done(self) -> bool:
         return self.state == TrackerState.DONE
 
+    @property
+    def right_of_way(self) -> bool:
+        """In the autopilot's descent: no guard filters it, so it cannot give way (collaborative
+        trial 96: the grabber, keeping its course with the ball, flew to 2.0 m of it)."""
+        return self._landing
+
     def on_message(self, t: float, msg: object) -> None:
         if isinstance(msg, GrabReport) and msg.grabbed:
             self.grab_reported = True
