@@ -183,3 +183,20 @@ def test_the_grabber_takes_the_ring_where_the_basket_has_it(make_scenario):
     est = BallEstimate(run.sim.t, float(np.linalg.norm(p_C)), 0.01, 0.0, p_C, np.eye(3) * 1e-4, ring, np.eye(3) * 1e-4)
     across, along, _, _ = g._ring_offset(CameraView(obs, None, est))
     assert np.linalg.norm(across) < 0.002 and abs(along) < 0.002
+
+
+def test_a_ball_the_level_virtual_camera_cannot_image_is_dropped_not_a_crash(make_scenario):
+    # A camera looking 85 deg down sees a ball 0.6 m off at its image centre; in the level
+    # virtual camera that ball lies at the edge of what any image holds.
+    cam_cfg = make_scenario().uavs[0].cameras[0]
+    level = CameraMountModel(cam_cfg).pose(_state(np.eye(3)))
+    c, s = math.cos(math.radians(-85.0)), math.sin(math.radians(-85.0))
+    R_WC = level.R_WC @ np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    K = intrinsics_from_fovy(cam_cfg.width, cam_cfg.height, cam_cfg.fovy_deg)
+    u, v, d = sphere_image_circle(K, R_WC, level.p_W, level.p_W + 0.6 * R_WC[:, 2], 0.18)
+    perception = BallPerception(0.18)
+    for k in range(5):
+        det = BallDetection(k / 30, u, v, d, 1.0, False, np.eye(2) * 0.25, 0.3)
+        view = perception.ingest(CameraObservation(k / 30, cam_cfg.name, (det,), K, R_WC, level.p_W,
+                                                   R_WB=level.R_WB, p_WB=level.p_WB))
+    assert view.track is None and not perception.world.initialised

@@ -131,3 +131,12 @@ def test_a_turned_camera_sees_the_sphere_as_geometry_images_it(pitch_deg, yaw_de
 def test_a_sphere_behind_the_turned_camera_is_an_error():
     with pytest.raises(InvalidStateError):
         rotated_image_circle(K, K.cx, K.cy, 20.0, euler_to_matrix(0.0, np.pi, 0.0))
+
+
+def test_a_sphere_reaching_ninety_degrees_off_the_turned_cameras_axis_is_an_error_not_a_nan():
+    # A ball 0.6 m ahead (8.6 deg of angular radius), the camera turned 85 deg away from it: its
+    # cone reaches past 90 deg, where no ellipse images it (collaborative_decoys 16 and 58 ended
+    # in a NaN detection).
+    uvd = sphere_image_circle(K, np.eye(3), np.zeros(3), np.array([0.0, 0.0, 0.6]), D)
+    with pytest.raises(InvalidStateError):
+        rotated_image_circle(K, *uvd, euler_to_matrix(0.0, np.radians(85.0), 0.0))

@@ -90,8 +90,10 @@ class BallPerception:
         drone = None
         if obs.drone_boxes or obs.camera in self._drone_trackers:
             dt = self._drone_trackers.setdefault(obs.camera, BallTracker(self.tracker_params))
-            drone = dt.step(obs.t, [_derotate(K, R_VC, _box_as_detection(obs.t, b)) for b in obs.drone_boxes], turn)
-        dets = [_derotate(K, R_VC, d) for d in obs.detections if not self._a_decoy(obs, d)]
+            boxes = (_derotate(K, R_VC, _box_as_detection(obs.t, b)) for b in obs.drone_boxes)
+            drone = dt.step(obs.t, [b for b in boxes if b is not None], turn)
+        dets = [d for d in (_derotate(K, R_VC, d) for d in obs.detections if not self._a_decoy(obs, d))
+                if d is not None]
         track = tracker.step(obs.t, dets, turn)
         est = None
         if track is not None and track.state in (TrackState.CONFIRMED, TrackState.COASTING) \
@@ -156,12 +158,13 @@ def _box_as_detection(t: float, box) -> BallDetection:
                          np.eye(2) * (0.1 * w) ** 2, 0.1 * w)
 
 
-def _derotate(K, R_VC: np.ndarray, det: BallDetection) -> BallDetection:
+def _derotate(K, R_VC: np.ndarray, det: BallDetection) -> BallDetection | None:
     """The detection as the level virtual camera would see it: the sphere imaged again at its
     new angle off the axis (:func:`aircatch.perception.range.rotated_image_circle`), its size's
-    uncertainty scaled with it and that of its place kept."""
+    uncertainty scaled with it and that of its place kept.  None for a sphere the virtual camera
+    cannot image (near or past 90 deg off its axis: a ball straight below a pitched camera)."""
     try:
         u, v, d = rotated_image_circle(K, det.u, det.v, det.diameter_px, R_VC)
     except InvalidStateError:
-        return det
+        return None
     return replace(det, u=u, v=v, diameter_px=d, diameter_sigma_px=det.diameter_sigma_px * d / det.diameter_px)

@@ -111,6 +111,9 @@ def rotated_image_circle(K: CameraIntrinsics, u: float, v: float, d_px: float,
     if not n[2] > 0.0:
         raise InvalidStateError(f"the sphere imaged at ({u:.1f}, {v:.1f}) px lies behind the turned camera")
     rho, half = sphere_ellipse(math.acos(min(n[2] / r, 1.0)), math.asin(0.5 / r))
+    if not (math.isfinite(rho) and math.isfinite(half) and half > 0.0):
+        # The sphere's cone reaches 90 deg off the turned camera's axis: no ellipse images it.
+        raise InvalidStateError(f"the sphere imaged at ({u:.1f}, {v:.1f}) px has no image in the turned camera")
     phi = math.atan2(n[1], n[0])
     return K.cx + K.fx * rho * math.cos(phi), K.cy + K.fy * rho * math.sin(phi), 2.0 * K.fy * half
 
