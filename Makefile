@@ -17,8 +17,8 @@ $(STAMP): pyproject.toml setup.py $(wildcard src/aircatch/*/*.pyx src/aircatch/*
 install: $(STAMP)
 
 # Trial 2 of the randomised collaborative scenario: one the current mission captures with rendered
-# cameras (at 35.3 s simulated; docs/reproduction.md has the campaign figures, where a third of the
-# trials of collaborative are not yet caught).
+# cameras (at 37.1 s simulated; docs/reproduction.md has the campaign figures, where 8 % of the
+# collaborative trials are not yet caught).
 demo: $(STAMP)
 	$(BIN)/aircatch run collaborative --seed 2 --camera render --out runs/demo
 
