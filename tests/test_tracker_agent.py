@@ -29,23 +29,35 @@ class LowBallCamera:
                                  R_WB=np.eye(3), p_WB=np.array([0.0, 0.0, 6.0]))
 
 
-def test_a_ball_close_below_never_draws_the_tracker_down_to_the_target_drone(make_scenario):
-    """A ball 3 m ahead and 1 m below sits far under the image aim (3 m below at 8 m): the aim
-    alone would descend onto the drone that carries it, 1.5 m over the ball."""
+def _tracker(make_scenario, camera, position_m=(0.1, 0.0, 0.0)):
+    """A tracker agent with one camera pitched 20 deg down, a recording vehicle and its bus."""
     sc = make_scenario(uavs=[{"name": "tracker", "role": "tracker",
-                              "cameras": [{"name": "cam", "position_m": [0.1, 0, 0.0], "pitch_up_deg": -20.0}]}],
+                              "cameras": [{"name": "cam", "position_m": list(position_m), "pitch_up_deg": -20.0}]}],
                        comms=CommsConfig(drop_rate=0.0, latency_jitter_s=0.0).model_dump())
     bus = MessageBus(sc.comms, np.random.default_rng(0))
     veh = RecordingVehicle()
-    agent = TrackerAgent(sc.uavs[0], veh, {"cam": LowBallCamera("cam", 3.0, 1.0)}, bus, KNOW, 20.0,
-                         arena_size=(60.0, 40.0))
+    agent = TrackerAgent(sc.uavs[0], veh, {"cam": camera}, bus, KNOW, 20.0, arena_size=(60.0, 40.0))
     bus.register("grabber")
+    return sc, agent, veh, bus
+
+
+def _fly(agent, veh, t1, before=None):
+    """Tick the agent at 100 Hz from 0 to ``t1``, completing take-offs at once."""
     t = 0.0
-    while t < 2.0:
+    while t < t1:
+        if before:
+            before(t)
         agent.tick(t)
         if veh.flight_mode == FlightMode.TAKEOFF:
             veh.flight_mode = FlightMode.HOLD
         t = round(t + 0.01, 6)
+
+
+def test_a_ball_close_below_never_draws_the_tracker_down_to_the_target_drone(make_scenario):
+    """A ball 3 m ahead and 1 m below sits far under the image aim (3 m below at 8 m): the aim
+    alone would descend onto the drone that carries it, 1.5 m over the ball."""
+    sc, agent, veh, _ = _tracker(make_scenario, LowBallCamera("cam", 3.0, 1.0))
+    _fly(agent, veh, 2.0)
     assert agent.state == TrackerState.TRACK
     floor = 6.0 - 1.0 + KNOW.rod_length_m + sc.uavs[0].tracker.min_height_above_drone_m
     late = [c for c in veh.commands if c.t > 1.0]
@@ -81,19 +93,8 @@ def test_a_ball_lost_from_view_is_not_chased_down_its_coasting_prediction(make_s
     """Its track's rates run on after the last detection (hundreds of pixels a second down the
     image): guided on them, the tracker dived after a ball it no longer saw, into the target
     (collaborative_windy trial 49).  Until the ball is seen again it holds station."""
-    sc = make_scenario(uavs=[{"name": "tracker", "role": "tracker", "cameras": [{"name": "cam", "pitch_up_deg": -20.0}]}],
-                       comms=CommsConfig(drop_rate=0.0, latency_jitter_s=0.0).model_dump())
-    bus = MessageBus(sc.comms, np.random.default_rng(0))
-    veh = RecordingVehicle()
-    agent = TrackerAgent(sc.uavs[0], veh, {"cam": SinkingBallCamera("cam", 60.0, 1.5)}, bus, KNOW, 20.0,
-                         arena_size=(60.0, 40.0))
-    bus.register("grabber")
-    t = 0.0
-    while t < 2.5:
-        agent.tick(t)
-        if veh.flight_mode == FlightMode.TAKEOFF:
-            veh.flight_mode = FlightMode.HOLD
-        t = round(t + 0.01, 6)
+    _, agent, veh, _ = _tracker(make_scenario, SinkingBallCamera("cam", 60.0, 1.5), position_m=(0.0, 0.0, 0.0))
+    _fly(agent, veh, 2.5)
     assert agent.state == TrackerState.TRACK
     seeing = [c for c in veh.commands if 1.0 < c.t < 1.5]
     coasting = [c for c in veh.commands if c.t > 1.6]
@@ -107,22 +108,13 @@ def test_a_ball_lost_from_view_is_not_chased_down_its_coasting_prediction(make_s
 def test_a_tracker_in_the_autopilots_descent_claims_the_right_of_way(make_scenario):
     """No guard filters the autopilot's descent, so the tracker cannot give way then: it says so,
     and a grabber keeping its own course with the ball gives way to it (collaborative trial 96)."""
-    sc = make_scenario(uavs=[{"name": "tracker", "role": "tracker",
-                              "cameras": [{"name": "cam", "position_m": [0.1, 0, 0.0], "pitch_up_deg": -20.0}]}],
-                       comms=CommsConfig(drop_rate=0.0, latency_jitter_s=0.0).model_dump())
-    bus = MessageBus(sc.comms, np.random.default_rng(0))
-    veh = RecordingVehicle()
-    agent = TrackerAgent(sc.uavs[0], veh, {"cam": LowBallCamera("cam", 8.0, 3.0)}, bus, KNOW, 20.0,
-                         arena_size=(60.0, 40.0))
-    bus.register("grabber")
-    t = 0.0
-    while t < 4.0:
-        if t == 2.0:
-            bus.send(t, "grabber", GrabReport(t, "grabber", True, 1))
-        agent.tick(t)
-        if veh.flight_mode == FlightMode.TAKEOFF:
-            veh.flight_mode = FlightMode.HOLD
+    _, agent, veh, bus = _tracker(make_scenario, LowBallCamera("cam", 8.0, 3.0))
+
+    def before(t):
         if t == 1.5:
             assert agent.state == TrackerState.TRACK and not agent.right_of_way
-        t = round(t + 0.01, 6)
+        if t == 2.0:
+            bus.send(t, "grabber", GrabReport(t, "grabber", True, 1))
+
+    _fly(agent, veh, 4.0, before=before)
     assert agent.state == TrackerState.LAND and veh.landed_called and agent.right_of_way
