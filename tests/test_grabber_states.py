@@ -119,10 +119,15 @@ def _states(agent):
     return [s.split(":")[0] for _, s in agent.log]
 
 
-def test_waits_for_a_report_then_flies_to_it_and_tracks(make_scenario):
-    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: t > 3.0, ee_visible=lambda t: False)
+@pytest.mark.parametrize("in_air", [True, False])
+def test_waits_for_a_report_then_flies_to_it_and_tracks(make_scenario, in_air):
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: t > 3.0, ee_visible=lambda t: False,
+                               wait_in_air=in_air)
     _run(agent, veh, 0.0, 1.0)
-    assert agent.state == GrabberState.WAIT and veh.flight_mode == FlightMode.DISARMED
+    # In the air it has climbed and holds there (the test's autopilot ends a take-off at once);
+    # on the ground it has not armed.
+    assert agent.state == GrabberState.WAIT
+    assert veh.flight_mode == (FlightMode.HOLD if in_air else FlightMode.DISARMED)
     bus.send(1.0, "tracker", BallReport(1.0, "tracker", np.array([30.0, 0, 6]), np.zeros(3), np.eye(3) * 0.1, 1))
     t = _run(agent, veh, 1.0, 2.0)
     assert "takeoff" in _states(agent) and agent.state == GrabberState.TRANSIT

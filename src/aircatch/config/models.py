@@ -581,6 +581,11 @@ class GrabberMissionConfig(StrictModel):
     search, track the ball with eqs. 1-3, extend the arm, drive the ring through the ball."""
 
     takeoff_altitude_m: Pos = 6.0
+    # With a tracker in the scenario, the grabber climbs at once and waits for its report in
+    # the air: its climb (6 s) then overlaps the tracker's (8 s to 12 m) and its search rather
+    # than following them, a quarter of the median collaborative capture.  False keeps it on
+    # the ground until the report (a field that saves the grabber's battery for the chase).
+    wait_in_air: bool = True
     # Where the operator expects the ball (m, world) before any report: the paper's single-UAV
     # experiments start with the target in a known area.  None: wait for a report (a tracker
     # in the scenario) or search on the spot.

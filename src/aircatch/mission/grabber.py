@@ -71,7 +71,8 @@ _OUTSIDE_RUN_IN = (GrabberState.TRANSIT, GrabberState.SEARCH, GrabberState.TRACK
 
 class GrabberAgent(Agent):
     """The grabber.  ``initial_guess_W`` is where to look before any report (the operator's
-    prior: the target's area); ``wait_for_report`` keeps it on the ground until a report."""
+    prior: the target's area); ``wait_for_report`` holds it, in the air or on the ground
+    (``grabber.wait_in_air``), until a report."""
 
     State = GrabberState
 
@@ -230,8 +231,11 @@ class GrabberAgent(Agent):
 
     # ------------------------------------------------------------------------------ states
     def _wait(self, t, st, body, ee) -> None:
+        if self.mc.wait_in_air and not self._started:
+            self.vehicle.arm_and_takeoff(self.mc.takeoff_altitude_m)
+            self._started = True
         if self._fresh_estimate(t) is not None:
-            # A report, or the ball seen from the ground by its own camera.
+            # A report, or the ball seen by its own camera.
             self.set_state(t, GrabberState.TAKEOFF, "ball located")
 
     def _takeoff(self, t, st, body, ee) -> None:
