@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from aircatch.config.models import CommsConfig
 from aircatch.messages import BallDetection, CameraObservation, GrabReport
@@ -66,6 +67,32 @@ def test_a_ball_close_below_never_draws_the_tracker_down_to_the_target_drone(mak
     # at the altitude loop's rate towards it.
     for c in late:
         assert c.v_B[2] >= (floor - 6.0) - 0.2
+
+
+class BlindCamera:
+    """Delivers frames with nothing in them."""
+
+    def __init__(self, name):
+        self.name, self.next_t = name, 0.0
+
+    def observe(self, t):
+        if t + 1e-9 < self.next_t:
+            return None
+        self.next_t += 1 / 30
+        return CameraObservation(t, self.name, (), K, R_BC_FORWARD, np.array([0.0, 0.0, 6.0]),
+                                 R_WB=np.eye(3), p_WB=np.array([0.0, 0.0, 6.0]))
+
+
+@pytest.mark.parametrize("y, sense", [(-10.0, 1.0), (10.0, -1.0)])
+def test_the_search_turns_first_towards_the_arenas_centre(make_scenario, y, sense):
+    """Facing along +x from beside the arena's centre, the tracker turns the short way round
+    to face it: anticlockwise with the centre on its left, clockwise with it on its right."""
+    _, agent, veh, _ = _tracker(make_scenario, BlindCamera("cam"))
+    veh.p = np.array([20.0, y, 12.0])
+    _fly(agent, veh, 1.0)
+    assert agent.state == TrackerState.SEARCH
+    turns = [c.yaw_rate for c in veh.commands]
+    assert turns and all(r * sense > 0.0 for r in turns)
 
 
 class SinkingBallCamera:

@@ -264,7 +264,10 @@ class AutopilotConfig(StrictModel):
     # GUIDED stops the vehicle if no set-point arrives for this long (ArduCopter: 3 s).
     setpoint_timeout_s: Pos = 3.0
     land_speed_mps: Pos = 0.5
-    takeoff_speed_mps: Pos = 1.5
+    # GUIDED's take-off climbs at WPNAV_SPEED_UP (ArduCopter's default 250 cm/s, AC_WPNav.cpp
+    # WPNAV_WP_SPEED_UP_CMS; docs/flying.md keeps it); 1.5 m/s before made the tracker's climb to
+    # its search altitude 4 s longer than ArduCopter's.
+    takeoff_speed_mps: Pos = 2.5
 
 
 class EstimatorPreset(str, enum.Enum):

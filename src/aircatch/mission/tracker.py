@@ -26,6 +26,11 @@ from aircatch.vehicle.interface import FlightMode
 _FLOOR_GAIN_PER_S = 1.0
 
 
+# Turn on the spot when the search starts (deg/s): the ball stays over a second inside the
+# camera's 58 deg width, the frames the detector needs to confirm a track.
+_SEARCH_TURN_RATE_DEG_S = 45.0
+
+
 class TrackerState(enum.Enum):
     TAKEOFF = "takeoff"
     SEARCH = "search"
@@ -56,6 +61,8 @@ class TrackerAgent(Agent):
         self._leg = 0
         self._route_started = False
         self._spun = 0.0
+        # Sense of the turn on the spot (+1 anticlockwise), chosen when the search starts.
+        self._spin_sense = 0.0
         self._seq = 0
         self._next_report = 0.0
         self._seen_t = -math.inf
@@ -128,9 +135,15 @@ class TrackerAgent(Agent):
             return
         # First a turn on the spot, then the lanes of the lawnmower.
         if self._spun < 2 * math.pi:
-            rate = math.radians(45.0)
+            if self._spin_sense == 0.0:
+                # The target flies inside the arena (centred on the origin): turning the short way
+                # towards the centre brings the likeliest bearings into view first (half a turn
+                # less, at worst, than a fixed sense).
+                to_centre = math.atan2(-st.p_W[1], -st.p_W[0])
+                self._spin_sense = 1.0 if math.remainder(to_centre - st.yaw, 2 * math.pi) >= 0.0 else -1.0
+            rate = math.radians(_SEARCH_TURN_RATE_DEG_S)
             self._spun += rate * self.dt
-            self.send(BodyVelocityCommand(t, np.zeros(3), rate))
+            self.send(BodyVelocityCommand(t, np.zeros(3), self._spin_sense * rate))
             return
         if self._leg == 0 and not self._route_started:
             # Start the lanes at the waypoint nearest to where the turn on the spot ended.
