@@ -115,6 +115,26 @@ def _cmd_sensitivity(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from aircatch.config import load_scenario
+    from aircatch.experiments.mission_run import CameraMode
+    from aircatch.experiments.run_outputs import run_folder
+    from aircatch.experiments.sweep import parse_param, run_sweep
+
+    sc = load_scenario(args.scenario)
+    params = [parse_param(p) for p in args.param or []]
+    out = Path(args.out) if args.out else run_folder(f"sweep-{sc.name}")
+    res = run_sweep(sc, params, args.trials, out, workers=args.workers, draws=args.draws,
+                    draw_seed=args.draw_seed, camera=CameraMode(args.camera), progress=True)
+    print(res.table())
+    total = len(res.points) * args.trials
+    print(f"\n{len(res.rows)} of {total} trials done ({res.wall_s:.0f} s this time); table in {out}/sweep.parquet")
+    if res.interrupted:
+        print("stopped: run the same command again to go on from here", file=sys.stderr)
+        return 130
+    return 0
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from aircatch.experiments.reproduce import reproduce
 
@@ -510,6 +530,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sweep only this condition (repeatable; default all four)")
     s.add_argument("--out", default=None)
     s.set_defaults(func=_cmd_sensitivity)
+
+    s = sub.add_parser("sweep", help="campaigns over a grid or random draws of scenario fields; a Parquet table")
+    s.add_argument("scenario")
+    s.add_argument("--param", action="append", metavar="PATH=VALUES",
+                   help="a dotted field path and its values: V1,V2,... or LO:HI with --draws (repeatable)")
+    s.add_argument("--trials", type=int, default=20, help="seeded trials per point (default 20)")
+    s.add_argument("--draws", type=int, default=None, help="random points instead of the grid")
+    s.add_argument("--draw-seed", type=int, default=0, help="seed of the random points")
+    s.add_argument("--workers", type=int, default=1)
+    s.add_argument("--camera", choices=["render", "model"], default="model")
+    s.add_argument("--out", default=None, help="folder; an interrupted sweep's folder resumes it")
+    s.set_defaults(func=_cmd_sweep)
 
     s = sub.add_parser("reproduce", help="the paper's three experiments as campaigns, with a report")
     s.add_argument("--trials", type=int, default=200)
