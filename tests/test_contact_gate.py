@@ -65,7 +65,8 @@ def test_world_with_the_gate_flies_and_lands_as_without_it(make_scenario, monkey
         sim.run_for(5.0)
         g.land()
         trace = []
-        sim.run_for(8.0, lambda s: trace.append(s.world.data.qpos.copy()))
+        # 4 m down at LAND's 0.5 m/s, with the descent's start and touchdown.
+        sim.run_for(10.0, lambda s: trace.append(s.world.data.qpos.copy()))
         return np.array(trace), [(e.t, e.kind, e.subject) for e in sim.world.events]
 
     gated = Simulation(make_scenario())
