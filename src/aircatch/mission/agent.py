@@ -66,6 +66,14 @@ class Agent:
         self.state = None
         self.state_since = 0.0
         self.log: list[tuple[float, str]] = []
+        self._take_off_sent = False
+
+    def take_off_once(self, altitude_m: float) -> None:
+        """Arm and take off, the first time only: the states that wait on the climb call it
+        every step."""
+        if not self._take_off_sent:
+            self.vehicle.arm_and_takeoff(altitude_m)
+            self._take_off_sent = True
 
     def tick(self, t: float) -> None:
         for cam in self.cameras.values():

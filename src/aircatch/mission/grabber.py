@@ -125,7 +125,6 @@ class GrabberAgent(Agent):
         self._closed_s = 0.0
         self._stray_closed_s = 0.0
         self._search_origin = None
-        self._started = False
 
     # ------------------------------------------------------------------------------- inputs
     def on_message(self, t: float, msg: object) -> None:
@@ -231,17 +230,14 @@ class GrabberAgent(Agent):
 
     # ------------------------------------------------------------------------------ states
     def _wait(self, t, st, body, ee) -> None:
-        if self.mc.wait_in_air and not self._started:
-            self.vehicle.arm_and_takeoff(self.mc.takeoff_altitude_m)
-            self._started = True
+        if self.mc.wait_in_air:
+            self.take_off_once(self.mc.takeoff_altitude_m)
         if self._fresh_estimate(t) is not None:
             # A report, or the ball seen by its own camera.
             self.set_state(t, GrabberState.TAKEOFF, "ball located")
 
     def _takeoff(self, t, st, body, ee) -> None:
-        if not self._started:
-            self.vehicle.arm_and_takeoff(self.mc.takeoff_altitude_m)
-            self._started = True
+        self.take_off_once(self.mc.takeoff_altitude_m)
         if self.vehicle.mode() == FlightMode.HOLD:
             self.set_state(t, GrabberState.TRANSIT)
 

@@ -66,7 +66,6 @@ class TrackerAgent(Agent):
         self._seq = 0
         self._next_report = 0.0
         self._seen_t = -math.inf
-        self._started = False
         self.grab_reported = False
         self._landing = False
         # The target's position and velocity (m, m/s, world) when last seen, kept at the grab.
@@ -116,9 +115,7 @@ class TrackerAgent(Agent):
         self.bus.send(t, self.name, BallReport(t, self.name, p, v, cov, self._seq))
 
     def _takeoff(self, t, st, view) -> None:
-        if not self._started:
-            self.vehicle.arm_and_takeoff(self.tc.takeoff_altitude_m)
-            self._started = True
+        self.take_off_once(self.tc.takeoff_altitude_m)
         if self.vehicle.mode() == FlightMode.HOLD:
             self.set_state(t, TrackerState.SEARCH)
 
