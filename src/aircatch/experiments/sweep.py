@@ -90,24 +90,26 @@ def _slot(data: object, key: str, where: str):
     raise ScenarioError(f"{where}{key}: {where.rstrip('.') or 'the scenario'} has no fields")
 
 
-def _get(data: dict, path: str):
+def _slot_of(data: dict, path: str):
+    """The container holding the dotted path's last key, and that key."""
+    *head, last = path.split(".")
     node, where = data, ""
-    for key in path.split("."):
+    for key in head:
         box, k = _slot(node, key, where)
         node, where = box[k], f"{where}{key}."
-    return node
+    return _slot(node, last, where)
+
+
+def _get(data: dict, path: str):
+    box, k = _slot_of(data, path)
+    return box[k]
 
 
 def with_fields(scenario: Scenario, values: dict[str, object]) -> Scenario:
     """``scenario`` with each dotted path set to its value, validated as a file would be."""
     data = scenario.model_dump(mode="json")
     for path, value in values.items():
-        *head, last = path.split(".")
-        node, where = data, ""
-        for key in head:
-            box, k = _slot(node, key, where)
-            node, where = box[k], f"{where}{key}."
-        box, k = _slot(node, last, where)
+        box, k = _slot_of(data, path)
         box[k] = value
     return parse_scenario(data, f"{scenario.name} with {', '.join(f'{p}={v}' for p, v in values.items())}")
 
@@ -157,9 +159,8 @@ def _trial(args: tuple[Scenario, int, int, str]) -> dict:
     row: dict = {"point": point, "seed": seed}
     try:
         r = run_mission(scenario, seed=seed, camera=CameraMode(camera))
-        d = r.to_dict()
-        row.update({k: d[k] for k in _RESULT_FIELDS})
-        row["error"] = d["error"]
+        row.update({k: getattr(r, k) for k in _RESULT_FIELDS})
+        row["error"] = r.error
     except Exception as e:  # a crash is a row of the sweep, not the end of it
         row.update({k: None for k in _RESULT_FIELDS})
         row.update(captured=False, cause="error", error=f"{type(e).__name__}: {e}")
@@ -189,18 +190,20 @@ class SweepResult:
         return "\n".join(lines)
 
 
-def _read_journal(out: Path) -> list[dict]:
+def _read_journal(out: Path) -> tuple[list[dict], bool]:
+    """The journal's finished trials, and whether its last line is cut short."""
     path = out / JOURNAL
     if not path.exists():
-        return []
+        return [], False
+    text = path.read_text()
     rows = []
-    for line in path.read_text().splitlines():
+    for line in text.splitlines():
         try:
             rows.append(json.loads(line))
         except json.JSONDecodeError:
             # A line cut short by a crash mid-write: its trial runs again.
             continue
-    return rows
+    return rows, bool(text) and not text.endswith("\n")
 
 
 def write_table(out: Path, pts: list[dict[str, object]], rows: list[dict]) -> Path:
@@ -236,7 +239,8 @@ def run_sweep(scenario: Scenario, params: list[Param], trials: int, out: Path, w
                                 f"{old['trials']} trials each): give a new --out")
     else:
         (out / SPEC).write_text(json.dumps(spec, indent=2))
-    done = {(r["point"], r["seed"]): r for r in _read_journal(out)}
+    journaled, torn = _read_journal(out)
+    done = {(r["point"], r["seed"]): r for r in journaled}
     jobs = [(sc, i, s, camera.value) for i, sc in enumerate(scenarios) for s in range(trials) if (i, s) not in done]
     rows = list(done.values())
     t0 = time.perf_counter()
@@ -244,7 +248,7 @@ def run_sweep(scenario: Scenario, params: list[Param], trials: int, out: Path, w
                leave=False, disable=not (progress and sys.stderr.isatty()))
     interrupted = False
     with (out / JOURNAL).open("a") as journal:
-        if journal.tell() and not (out / JOURNAL).read_bytes().endswith(b"\n"):
+        if torn:
             journal.write("\n")  # end the line a crash cut short, which was skipped above
         def record(row: dict) -> None:
             journal.write(json.dumps(row) + "\n")
@@ -272,8 +276,6 @@ def run_sweep(scenario: Scenario, params: list[Param], trials: int, out: Path, w
                                 if nxt is not None:
                                     pending.add(ex.submit(_trial, nxt))
                     except KeyboardInterrupt:
-                        for f in pending:
-                            f.cancel()
                         ex.shutdown(wait=False, cancel_futures=True)
                         raise
         except KeyboardInterrupt:
