@@ -1,6 +1,7 @@
 """The folder a single run writes (DESIGN.md, "Outputs"): summary.json, trajectory.png (as the
-paper's Fig. 9a), range.png (Fig. 9c), mission.mp4 (camera views with detections and mission
-state drawn) and run.mcap (ROS 2 message types, opens in Foxglove)."""
+paper's Fig. 9a), range.png (Fig. 9c), mission.mp4 (a view following the grabber and the ball, the
+fixed wide view and the UAVs' cameras with detections and mission state drawn) and run.mcap (ROS 2
+message types, opens in Foxglove)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import cv2
 import numpy as np
 
 from aircatch.errors import AircatchError
+from aircatch.experiments.follow_camera import FollowCamera, scene_from_world
 from aircatch.experiments.mcap_log import McapLog
 from aircatch.experiments.mission_run import MissionResult, MissionRun
 from aircatch.experiments.plots import plot_range, plot_trajectories
@@ -19,6 +21,8 @@ from aircatch.experiments.video import TiledVideo, label
 
 #: Where the commands put their outputs unless given ``--out``.
 RUNS_DIR = Path("runs")
+#: The label of the video's tile that shows the fixed wide view (the follow view is the main one).
+WIDE_TILE = "wide (fixed)"
 
 
 def run_folder(label: str) -> Path:
@@ -54,6 +58,7 @@ class RunRecorder:
         self._next_frame = 0.0
         self._log: McapLog | None = McapLog(self.out / "run.mcap") if mcap else None
         self._video: TiledVideo | None = None
+        self._follow: FollowCamera | None = None
         self._n_events = 0
         self._n_states: dict[str, int] = {}
         self.traj: dict[str, list] = {}
@@ -90,7 +95,7 @@ class RunRecorder:
         from aircatch.world.mjcf import CHASE_CAMERA
 
         rig = run.rig
-        tiles = []
+        tiles = [(WIDE_TILE, rig.render(CHASE_CAMERA).image)]
         for name, agent in run.agents.items():
             for cam in agent.cameras:
                 view = agent.perception.view(cam)
@@ -110,9 +115,11 @@ class RunRecorder:
                 tiles.append((f"{cam} [{agent.state.value if agent.state else '-'}]", img))
         if self._video is None:
             self._video = TiledVideo(self.out / "mission.mp4", len(tiles), self.video_fps)
+            self._follow = FollowCamera(rig.intrinsics(CHASE_CAMERA))
         g = run.grabber
+        view = self._follow.update(scene_from_world(run.sim.world, g.name), self.video_period)
         caption = f"{run.scenario.name} {run.camera_mode.value}  t={run.t:5.1f}s  grabber: {g.state.value if g.state else '-'}  attempts {g.attempts}"
-        self._video.write(rig.render(CHASE_CAMERA).image, tiles, caption=caption)
+        self._video.write(rig.render_orbit(view).image, tiles, caption=caption)
 
     def finish(self, result: MissionResult) -> None:
         if self._video is not None:

@@ -14,12 +14,16 @@ MAIN = (640, 480)
 
 
 def layout(n_tiles: int) -> tuple[tuple[int, int], list[tuple[int, int]]]:
-    """Canvas size and the top-left corner of each small tile around a 640x480 main view."""
-    spots = [(640, 0), (640, 240), (0, 480), (320, 480), (640, 480)]
-    if n_tiles > len(spots):
-        raise ValueError(f"at most {len(spots)} small views fit the canvas, got {n_tiles}")
-    height = 480 if n_tiles <= 2 else 720
-    return (960, height), spots[:n_tiles]
+    """Canvas size and the top-left corner of each small tile around a 640x480 main view: two
+    beside it, then rows of three below, as many rows as the tiles need."""
+    columns = (MAIN[0] + TILE[0]) // TILE[0]
+    beside = MAIN[1] // TILE[1]
+    spots = [(MAIN[0], i * TILE[1]) for i in range(min(n_tiles, beside))]
+    for i in range(n_tiles - len(spots)):
+        row, col = divmod(i, columns)
+        spots.append((col * TILE[0], MAIN[1] + row * TILE[1]))
+    rows_below = -(-max(0, n_tiles - beside) // columns)
+    return (MAIN[0] + TILE[0], MAIN[1] + rows_below * TILE[1]), spots
 
 
 def label(img: np.ndarray, text: str, org=(8, 22), scale=0.55, color=(255, 255, 255)) -> None:
@@ -34,7 +38,7 @@ def label(img: np.ndarray, text: str, org=(8, 22), scale=0.55, color=(255, 255, 
 
 
 class TiledVideo:
-    """Writes frames made of one main view and up to five small views (RGB uint8 images)."""
+    """Writes frames made of one main view and any number of small views (RGB uint8 images)."""
 
     def __init__(self, path: str | Path, n_tiles: int, fps: float) -> None:
         self.path = Path(path)

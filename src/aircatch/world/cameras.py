@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 
 from aircatch.errors import WorldError
+from aircatch.geometry.orbit_camera import OrbitView, orbit_pose
 from aircatch.geometry.pinhole import intrinsics_from_fovy, project
 from aircatch.messages import CameraFrame, CameraIntrinsics
 from aircatch.world.mjcf import CHASE_CAMERA
@@ -23,10 +24,13 @@ _CULL_MARGIN_M = 0.01
 # 24-bit depth buffer, depth still resolves to z^2 / (2^24 z_near), about 1 cm, at 60 m, the
 # tracker's farthest view.
 NEAR_PLANE_M = 0.02
+# The name a frame of an orbiting spectator view (render_orbit) carries.
+ORBIT_VIEW = "orbit"
 
 
 class CameraRig:
-    """All cameras of a world, plus the chase view used for videos.
+    """All cameras of a world, plus the spectator views of the videos: the fixed chase view and
+    views orbiting a point (:meth:`render_orbit`), both on the world's truth.
 
     Renderers are created on first use, one per image size, and shared by the cameras of
     that size: an OpenGL context costs far more than a frame.
@@ -86,13 +90,17 @@ class CameraRig:
         R, p = self.pose(name)
         return project(self.intrinsics(name), R, p, p_W)
 
-    def render(self, name: str) -> CameraFrame:
-        """Render camera ``name`` at the world's current state."""
-        K = self.intrinsics(name)
+    def _renderer(self, K: CameraIntrinsics) -> mujoco.Renderer:
         key = (K.height, K.width)
         r = self._renderers.get(key)
         if r is None:
             r = self._renderers[key] = mujoco.Renderer(self.world.model, K.height, K.width)
+        return r
+
+    def render(self, name: str) -> CameraFrame:
+        """Render camera ``name`` at the world's current state."""
+        K = self.intrinsics(name)
+        r = self._renderer(K)
         R, p = self.pose(name)
         r.update_scene(self.world.data, camera=self._ids[name], scene_option=self._scene_option)
         if self._cull_out_of_view and name != CHASE_CAMERA:
@@ -101,6 +109,23 @@ class CameraRig:
         if name == CHASE_CAMERA:
             R, p = self.pose(name)
         return CameraFrame(t=self.world.t, camera=name, image=image, intrinsics=K, R_WC=R, p_W=p)
+
+    def render_orbit(self, view: OrbitView) -> CameraFrame:
+        """Render a spectator view orbiting a point (MuJoCo's free camera, which takes its field of
+        view from the model's visual/global, set to the chase view's) at the chase view's size."""
+        K = self.intrinsics(CHASE_CAMERA)
+        r = self._renderer(K)
+        cam = mujoco.MjvCamera()
+        cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+        cam.lookat[:] = view.lookat_W
+        cam.distance = view.distance_m
+        cam.azimuth = math.degrees(view.azimuth_rad)
+        cam.elevation = math.degrees(view.elevation_rad)
+        R, p = orbit_pose(view)
+        r.update_scene(self.world.data, camera=cam, scene_option=self._scene_option)
+        if self._cull_out_of_view:
+            self._cull(r.scene, K, R, p)
+        return CameraFrame(t=self.world.t, camera=ORBIT_VIEW, image=r.render(), intrinsics=K, R_WC=R, p_W=p)
 
     def _cull(self, scene: mujoco.MjvScene, K: CameraIntrinsics, R_WC: np.ndarray, p_W: np.ndarray) -> None:
         """Blank the scene's model geoms that lie wholly outside the view frustum.

@@ -248,7 +248,9 @@ def build_mjcf(sc: Scenario) -> tuple[str, Layout]:
     vis = _el(root, "visual")
     w = max([sc.render.chase_width] + [c.width for u in sc.uavs for c in u.cameras])
     h = max([sc.render.chase_height] + [c.height for u in sc.uavs for c in u.cameras])
-    _el(vis, "global", offwidth=w, offheight=h)
+    # A free camera (the video's follow view) takes its field of view from visual/global, not
+    # from a camera element: the chase view's, so both spectator views share one set of intrinsics.
+    _el(vis, "global", offwidth=w, offheight=h, fovy=sc.render.chase_fovy_deg)
     _el(vis, "quality", shadowsize=4096 if sc.render.shadows else 0, offsamples=sc.render.multisamples)
     _el(vis, "headlight", ambient=(0.35, 0.35, 0.35), diffuse=(0.45, 0.45, 0.45), specular=(0, 0, 0))
     _el(vis, "map", znear=0.01, zfar=500)
