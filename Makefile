@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: install demo test bench clean
+.PHONY: install demo test bench clean browser
 
 $(STAMP): pyproject.toml setup.py $(wildcard src/aircatch/*/*.pyx src/aircatch/*/*.pxd)
 	$(PYTHON) -m venv $(VENV)
@@ -22,7 +22,20 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/aircatch run collaborative --seed 1 --camera render --out runs/demo
 
-test: $(STAMP)
+# The results page's browser test needs Debian's chromium and chromium-driver: installed where
+# apt-get runs as root; elsewhere that test skips and says why.
+browser:
+	@if [ ! -x /usr/bin/chromium ] || [ ! -x /usr/bin/chromedriver ]; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    echo "installing chromium and chromium-driver for the browser test"; \
+	    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver; } \
+	      >/dev/null 2>&1 || echo "chromium could not be installed: the browser test will skip"; \
+	  else \
+	    echo "no chromium and no apt-get as root: the browser test will skip"; \
+	  fi; \
+	fi
+
+test: $(STAMP) browser
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)

@@ -55,14 +55,12 @@ def _cmd_world(args: argparse.Namespace) -> int:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from aircatch.config import load_scenario
-    from aircatch.experiments.mission_run import CameraMode, run_mission
-    from aircatch.experiments.run_outputs import RunRecorder, run_folder
+    from aircatch.experiments.mission_run import CameraMode
+    from aircatch.experiments.run_outputs import record_run, run_folder
 
     sc = load_scenario(args.scenario, seed=args.seed)
     out = Path(args.out) if args.out else run_folder(f"{sc.name}-seed{sc.seed}-{args.camera}")
-    rec = RunRecorder(out, video=not args.no_video)
-    result = run_mission(sc, camera=CameraMode(args.camera), hooks=[rec], progress=not args.json)
-    rec.finish(result)
+    result = record_run(sc, out, CameraMode(args.camera), video=not args.no_video, progress=not args.json)
     if args.json:
         print(json.dumps(result.to_dict(), indent=2))
     else:
@@ -142,6 +140,18 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
                     ablation_trials=args.ablation_trials)
     print(rep.markdown())
     print(f"report written to {args.out}/report.md")
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from aircatch.experiments.results_page import DEFAULT_REPLAYS, ReportOptions, write_report
+
+    opts = ReportOptions(replays=DEFAULT_REPLAYS if args.replay is None else args.replay, videos=args.videos,
+                         workers=args.workers, scenario_files=tuple(args.scenario or ()),
+                         replay_render=args.replay_render, progress=True)
+    rep = write_report(Path(args.dir), Path(args.out) if args.out else None, opts)
+    failed = sum(len(s.failed) for s in rep.sections)
+    print(f"{len(rep.sections)} section(s), {failed} failed trial(s), {rep.flown} replayed now; page: {rep.page}")
     return 0
 
 
@@ -551,6 +561,22 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--workers", type=int, default=1)
     s.add_argument("--out", default="runs/reproduce")
     s.set_defaults(func=_cmd_reproduce)
+
+    s = sub.add_parser("report", help="a static HTML page of a campaign, sweep or reproduce folder, with the "
+                                      "failed trials' conditions, replay commands, plots and videos")
+    s.add_argument("dir", help="the folder `aircatch campaign`, `sweep` or `reproduce` wrote")
+    s.add_argument("--out", default=None, help="folder for index.html and its files (default DIR/report)")
+    s.add_argument("--replay", type=int, default=None, metavar="N",
+                   help="failed trials of each campaign or sweep to replay for their plots, each cause in turn "
+                        "(default: results_page.DEFAULT_REPLAYS, 5; replays already in the folder are kept)")
+    s.add_argument("--videos", type=int, default=0, metavar="N",
+                   help="of those, how many also render their video (default 0: the page gives the command)")
+    s.add_argument("--workers", type=int, default=1, help="processes for the replays")
+    s.add_argument("--scenario", action="append", default=None, metavar="FILE",
+                   help="the scenario file a campaign flew, where its name is no packaged scenario (repeatable)")
+    s.add_argument("--replay-render", action="store_true",
+                   help="replay rendered-camera campaigns' trials too (minutes each)")
+    s.set_defaults(func=_cmd_report)
 
     s = sub.add_parser("dataset", help="synthetic labelled data sets")
     s.add_argument("action", choices=["render"])

@@ -23,3 +23,8 @@ class WorldError(AircatchError):
 
 class CommsError(AircatchError):
     """The network comms cannot start (a socket, an address, a key) or were used wrongly."""
+
+
+class ResultsError(AircatchError):
+    """A campaign, sweep or reproduce folder is missing, unreadable or malformed; the message
+    names the file and what is wrong with it."""

@@ -119,7 +119,9 @@ def summarise(scenario: str, camera: str, runs: list[dict], wall_s: float) -> Ca
         p90_capture_s=float(np.percentile(times, 90)) if len(times) else None,
         causes=dict(causes), collisions=causes[Cause.COLLISION.value],
         separations=causes[Cause.SEPARATION.value],
-        min_clearance_m=min((r["min_clearance_m"] for r in runs), default=math.inf),
+        # A sweep's crashed trial has no clearance (None): it measured nothing.
+        min_clearance_m=min((r["min_clearance_m"] for r in runs if r["min_clearance_m"] is not None),
+                            default=math.inf),
         min_separation_m=min((r["min_separation_m"] for r in runs if r["min_separation_m"] is not None),
                              default=None),
         wall_s=wall_s, runs=runs)

@@ -11,10 +11,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from aircatch.config.models import Scenario
 from aircatch.errors import AircatchError
 from aircatch.experiments.follow_camera import FollowCamera, scene_from_world
 from aircatch.experiments.mcap_log import McapLog
-from aircatch.experiments.mission_run import MissionResult, MissionRun
+from aircatch.experiments.mission_run import CameraMode, MissionResult, MissionRun, run_mission
 from aircatch.experiments.plots import plot_range, plot_trajectories
 from aircatch.experiments.video import TiledVideo, label
 
@@ -40,6 +41,15 @@ def run_folder(label: str) -> Path:
         raise AircatchError(f"output folder {label!r} would not be one folder inside {RUNS_DIR}/: "
                             "give the scenario a plain name or --out")
     return RUNS_DIR / label
+
+
+def record_run(scenario: Scenario, out: Path, camera: CameraMode, video: bool = True,
+               progress: bool = False) -> MissionResult:
+    """Fly one mission and write its folder, as `aircatch run` does (the report's replays too)."""
+    rec = RunRecorder(out, video=video)
+    result = run_mission(scenario, camera=camera, hooks=[rec], progress=progress)
+    rec.finish(result)
+    return result
 
 
 class RunRecorder:
