@@ -454,6 +454,21 @@ class EstimatorErrorConfig(StrictModel):
         return EstimatorErrorParams.model_validate({**ESTIMATOR_PRESETS[self.preset].model_dump(), **overrides})
 
 
+class WindEstimateConfig(StrictModel):
+    """The autopilot's wind estimate (ArduPilot EKF3's drag fusion on a multirotor,
+    :mod:`aircatch.sensors.wind_estimate`).  ``enabled: false`` is an autopilot without a drag model:
+    it reports no wind."""
+
+    enabled: bool = True
+    # The EKF's wind states follow the air over about this long (s): estimate, from their slow
+    # process noise (EK3_WIND_P_NSE), which also averages out turbulence.
+    response_s: Pos = 5.0
+    # Standard deviation of the drag model's scale error, drawn per trial: EK3_DRAG_BCOEF_X/Y come
+    # from the vehicle's mass and areas measured on photographs (ArduPilot's "Windspeed Estimation
+    # and Baro Compensation"); estimate: to about 10 %.
+    drag_scale_sigma: Annotated[Float, Field(ge=0.0, le=0.5)] = 0.1
+
+
 class SensorNoiseConfig(StrictModel):
     """Errors of the own-state report (an EKF output, not raw sensors) and the lidar's noise.
 
@@ -462,6 +477,7 @@ class SensorNoiseConfig(StrictModel):
     on top of those errors (attitude as a small rotation in the body frame)."""
 
     estimator: EstimatorErrorConfig = EstimatorErrorConfig()
+    wind_estimate: WindEstimateConfig = WindEstimateConfig()
     position_m: NonNeg = 0.0
     velocity_mps: NonNeg = 0.0
     attitude_rad: NonNeg = 0.0

@@ -10,6 +10,8 @@ from __future__ import annotations
 import enum
 from abc import ABC, abstractmethod
 
+import numpy as np
+
 from aircatch.messages import BodyVelocityCommand, PositionCommand, VehicleState
 
 
@@ -62,6 +64,11 @@ class Vehicle(ABC):
     @abstractmethod
     def lidar_altitude(self) -> float:
         """Range below the vehicle from the downward lidar (m); inf when out of range."""
+
+    def wind_estimate(self) -> np.ndarray | None:
+        """The autopilot's estimate of the horizontal wind where the vehicle flies (m/s, world,
+        the way the air moves, z = 0), or None where it has none (no drag model, on the ground)."""
+        return None
 
     def set_arm_extension(self, extension_m: float) -> None:
         """Extend the manipulator's rack to ``extension_m`` (m); vehicles without one refuse."""

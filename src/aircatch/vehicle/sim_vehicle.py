@@ -13,6 +13,7 @@ from aircatch.messages import BodyVelocityCommand, PositionCommand, VehicleState
 from aircatch.sensors.camera_pose import ArmEstimate, CameraMountModel, EstimatedCameraPose
 from aircatch.sensors.lidar import Lidar
 from aircatch.sensors.own_state import OwnStateSensor, to_vehicle_state
+from aircatch.sensors.wind_estimate import WindEstimator
 from aircatch.vehicle.autopilot import Autopilot
 from aircatch.vehicle.interface import FlightMode, Vehicle
 from aircatch.world.world import World
@@ -29,6 +30,8 @@ class SimVehicle(Vehicle):
         self.autopilot = Autopilot(cfg.airframe, cfg.autopilot, world.dt_control, vehicle_inertia(cfg))
         self._sensor = OwnStateSensor(cfg.sensors, world.dt_control, rng)
         self._lidar = Lidar(cfg.sensors, rng)
+        # Its own child stream (rng.spawn leaves rng's stream, and so the lidar's draws, as they were).
+        self._wind = WindEstimator(cfg.sensors.wind_estimate, world.dt_control, rng.spawn(1)[0])
         self._est = None
         self._R_est: tuple[float, ...] = ()
         self._yaw_est = 0.0
@@ -43,6 +46,8 @@ class SimVehicle(Vehicle):
         # A noise-free sensor hands the true quaternion through: its matrix is already known.
         self._R_est = s.R if q is s.q else quat_to_rows(q)
         self._yaw_est = math.atan2(self._R_est[3], self._R_est[0])
+        airborne = self.autopilot.mode not in (FlightMode.DISARMED, FlightMode.LANDED)
+        self._wind.update(airborne, s.v, self.world.air_velocity(self.name), s.R, self._R_est, self._est[1])
 
     def _yaw(self) -> float:
         return self._yaw_est
@@ -85,6 +90,9 @@ class SimVehicle(Vehicle):
 
     def land(self) -> None:
         self.autopilot.land()
+
+    def wind_estimate(self) -> np.ndarray | None:
+        return self._wind.estimate()
 
     def lidar_altitude(self) -> float:
         return self._lidar.measure(self.world.lidar_range(self.name))
