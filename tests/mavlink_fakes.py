@@ -32,6 +32,8 @@ class FakeAutopilot:
         self.hb_hz = hb_hz
         self.custom_mode = 0
         self.armed = False
+        # ArduCopter's heartbeat says STANDBY while landed, ACTIVE in the air.
+        self.system_status = mav.MAV_STATE_STANDBY
         self.client = None
         self.received: list[tuple[float, object]] = []
         self.stream: list = []  # callables returning a message, sent at hb_hz
@@ -51,7 +53,7 @@ class FakeAutopilot:
     def heartbeat(self):
         base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
         return mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
-                                             self.custom_mode, mav.MAV_STATE_STANDBY, 3)
+                                             self.custom_mode, self.system_status, 3)
 
     def _run(self) -> None:
         next_hb = 0.0

@@ -154,12 +154,18 @@ def test_the_bridge_flies_arducopter_and_its_guided_timeout_stops_a_dead_compani
             assert time.monotonic() < end, "the EKF never started using GPS"
             time.sleep(0.2)
         time.sleep(2.0)
+        # ArduCopter streams WIND on the ground too (its EKF's held wind states): no estimate.
+        assert v.intervals_ok["WIND"] and v._wind_W is not None
+        assert v.wind_estimate() is None
         v.arm_and_takeoff(5.0, wait=True)
         end = time.monotonic() + 60
         while v.mode() != FlightMode.HOLD:
             assert time.monotonic() < end and v.error is None, (v.mode(), v.error)
             time.sleep(0.1)
         assert v.state().p_W[2] == pytest.approx(5.0, abs=0.3)
+        # In the air it is the estimate; copter.parm sets no drag model (EK3_DRAG_*), so EKF3
+        # never learns the wind and reports a calm it did not measure (docs/flying.md).
+        assert v.wind_estimate() == pytest.approx([0.0, 0.0, 0.0], abs=1e-6)
         speeds = _SpeedLog(_monitor(arducopter + 2))
         # Forward at 1.3 m/s on the current heading: flown at that speed and sign.
         st = v.state()

@@ -3,6 +3,7 @@ against ArduPilot's documentation (frame, type_mask, units, signs); its reading 
 the simulator's types; the take-off sequence; the velocity watchdog; the servo and the grab
 switch."""
 
+import logging
 import math
 import socket
 import time
@@ -388,3 +389,167 @@ def test_state_at_a_frame_time_is_interpolated_in_the_telemetry():
     # the autopilot rebooted: its clock restarts and the history with it
     feed(mav.MAVLink_local_position_ned_message(10, 1.0, 0.0, -5.0, 0.0, 0.0, 0.0))
     assert v.state_at_boot(0.01).p_W[1] == pytest.approx(1.0)
+
+
+# ---------------------------------------------------------------------------------- wind
+def test_wind_message_follows_arducopters_convention():
+    # ArduPilot's direction is where the wind comes from, clockwise from north: a wind from the
+    # north (0 deg) moves the air south, one from the east (90 deg) moves it west.
+    assert mm.wind_from_message(_roundtrip(mav.MAVLink_wind_message(0.0, 4.0, 0.0))) == \
+        pytest.approx([0.0, -4.0, 0.0], abs=1e-6)
+    assert mm.wind_from_message(_roundtrip(mav.MAVLink_wind_message(90.0, 4.0, 0.0))) == \
+        pytest.approx([-4.0, 0.0, 0.0], abs=1e-6)
+    # Air moving east at 5 m/s comes from the west: atan2f(-wind.y, -wind.x) of the NED wind
+    # (0, 5) is -90 deg.
+    m = _roundtrip(mm.wind_message([5.0, 0.0, 0.0]))
+    assert (m.direction, m.speed, m.speed_z) == pytest.approx((-90.0, 5.0, 0.0))
+    assert mm.wind_from_message(m) == pytest.approx([5.0, 0.0, 0.0], abs=1e-6)
+    # Air moving north-west comes from the south-east.
+    m = _roundtrip(mm.wind_message([-3.0, 3.0, 0.0]))
+    assert (m.direction, m.speed) == pytest.approx((135.0, math.hypot(3.0, 3.0)))
+    assert mm.wind_from_message(m) == pytest.approx([-3.0, 3.0, 0.0], abs=1e-6)
+    for bad in ((math.nan, 3.0), (10.0, math.inf), (10.0, -1.0)):
+        with pytest.raises(ValueError, match="not a wind"):
+            mm.wind_from_message(mav.MAVLink_wind_message(*bad, 0.0))
+
+
+class _Feed:
+    """A bridge fed decoded messages by hand on a clock the test sets (no link, no threads)."""
+
+    def __init__(self, **cfg) -> None:
+        self.t = 0.0
+        self.v = MavlinkVehicle("uav", MavlinkConfig(**cfg), clock=lambda: self.t)
+        self.v.target_system, self.v.target_component = 1, 1
+        self.enc, self.dec = mm.parser(1, 1), mm.parser()
+
+    def __call__(self, msg, enc=None) -> None:
+        for x in self.dec.parse_buffer(msg.pack(enc or self.enc)):
+            self.v._on_message(x)
+
+    def heartbeat(self, armed: bool, status: int) -> None:
+        base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+        self(mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
+                                           mm.COPTER_MODE_GUIDED, status, 3))
+
+
+def test_wind_is_read_in_flight_and_none_before_stale_or_on_the_ground():
+    feed = _Feed(message_rates_hz={"WIND": 2.0})
+    v = feed.v
+    feed.heartbeat(True, mav.MAV_STATE_ACTIVE)
+    assert v.wind_estimate() is None  # no WIND yet
+    feed(mav.MAVLink_wind_message(180.0, 6.0, 0.0))  # from the south: the air moves north
+    assert v.wind_estimate() == pytest.approx([0.0, 6.0, 0.0], abs=1e-6)
+    # Four periods of the 2 Hz stream: a message or two lost keeps it, a silence does not.
+    feed.t = 1.9
+    assert v.wind_estimate() == pytest.approx([0.0, 6.0, 0.0], abs=1e-6)
+    feed.t = 2.1
+    assert v.wind_estimate() is None
+    feed(mav.MAVLink_wind_message(180.0, 6.0, 0.0))
+    assert v.wind_estimate() is not None
+    # Landed (ArduCopter's STANDBY while land_complete), or disarmed: EKF3 holds its wind states.
+    feed.heartbeat(True, mav.MAV_STATE_STANDBY)
+    assert v.wind_estimate() is None
+    feed.heartbeat(False, mav.MAV_STATE_STANDBY)
+    assert v.wind_estimate() is None
+    # A failsafe's CRITICAL says nothing of the ground: the estimate stands.
+    feed.heartbeat(True, mav.MAV_STATE_CRITICAL)
+    assert v.wind_estimate() is not None
+
+
+def test_a_malformed_wind_is_ignored_with_one_warning(caplog):
+    feed = _Feed(message_rates_hz={"WIND": 2.0})
+    v = feed.v
+    feed.heartbeat(True, mav.MAV_STATE_ACTIVE)
+    with caplog.at_level(logging.WARNING, logger="aircatch.mavlink"):
+        feed(mav.MAVLink_wind_message(math.nan, 4.0, 0.0))
+        assert v.wind_estimate() is None  # nothing before it: still none
+        feed(mav.MAVLink_wind_message(270.0, 4.0, 0.0))  # from the west: the air moves east
+        for t, bad in ((0.5, (270.0, math.inf)), (1.0, (math.nan, math.nan)), (1.5, (90.0, -2.0))):
+            feed.t = t
+            feed(mav.MAVLink_wind_message(*bad, 0.0))
+            assert v.wind_estimate() == pytest.approx([4.0, 0.0, 0.0], abs=1e-6)  # the last good one
+        warnings = [r for r in caplog.records if "WIND" in r.getMessage()]
+        # One for the first bad message, one for the first of the run after the good one.
+        assert len(warnings) == 2 and "ignored" in warnings[0].getMessage()
+        feed.t = 2.1  # the bad ones did not refresh it: stale, four periods after the good one
+        assert v.wind_estimate() is None
+        feed(mav.MAVLink_wind_message(0.0, 1.0, 0.0))
+        assert v.wind_estimate() == pytest.approx([0.0, -1.0, 0.0], abs=1e-6)
+    assert v.error is None
+
+
+def test_wind_is_requested_and_its_refusal_alone_keeps_the_message_intervals():
+    # A firmware that does not send WIND refuses its interval; the other intervals must stand
+    # (REQUEST_DATA_STREAM would set every stream group's rate over them).
+    ap = FakeAutopilot()
+    try:
+        with _vehicle(ap) as v:
+            v.connect()
+            ivals = {int(m.param1): m.param2 for m in ap.messages("COMMAND_LONG") if m.command == 511}
+            assert ivals[mm.message_id("WIND")] == pytest.approx(1e6 / 2.0)
+            assert not ap.messages("REQUEST_DATA_STREAM")
+    finally:
+        ap.close()
+    ap = FakeAutopilot()
+    answer = ap._handle
+
+    def handle(m):
+        if m.get_type() == "COMMAND_LONG" and m.command == 511 and int(m.param1) == mm.message_id("WIND"):
+            ap.send(mav.MAVLink_command_ack_message(511, mav.MAV_RESULT_FAILED, 0, 0, m.get_srcSystem(),
+                                                    m.get_srcComponent()))
+            return
+        answer(m)
+
+    ap._handle = handle
+    try:
+        with _vehicle(ap) as v:
+            v.connect()
+            assert v.intervals_ok["WIND"] is False and v.intervals_ok["LOCAL_POSITION_NED"] is True
+            time.sleep(0.1)
+            assert not ap.messages("REQUEST_DATA_STREAM")
+    finally:
+        ap.close()
+
+
+def test_a_flying_uav_reads_its_wind_over_udp(fake):
+    fake.armed, fake.custom_mode, fake.system_status = True, mm.COPTER_MODE_GUIDED, mav.MAV_STATE_ACTIVE
+    fake.stream = [lambda: mav.MAVLink_local_position_ned_message(0, 0, 0, -5, 0, 0, 0),
+                   lambda: mav.MAVLink_attitude_message(0, 0, 0, 0, 0, 0, 0),
+                   lambda: mm.wind_message([-3.0, 3.0, 0.0])]
+    with _vehicle(fake) as v:
+        v.connect()
+        assert _wait(lambda: v.wind_estimate() is not None)
+        assert v.wind_estimate() == pytest.approx([-3.0, 3.0, 0.0], abs=1e-5)
+        fake.system_status = mav.MAV_STATE_STANDBY  # landed
+        assert _wait(lambda: v.wind_estimate() is None)
+
+
+def test_the_endpoints_wind_reads_back_in_the_bridge_as_the_simulated_estimate(make_scenario, monkeypatch):
+    from aircatch.experiments.simulation import Simulation
+    from aircatch.vehicle.copter_endpoint import CopterEndpoint, SitlOptions
+
+    wind = {"mean_speed_mps": 5.0, "direction_deg": 120.0, "turbulence": {"enabled": False},
+            "gusts": {"enabled": False}}
+    sim = Simulation(make_scenario(wind=wind))
+    veh = sim.vehicles["grabber"]
+    ep = CopterEndpoint(sim, veh, 1, SitlOptions(), port=0)
+    feed = _Feed()
+    wind_id = mav.MAVLINK_MSG_ID_WIND
+    try:
+        # On the ground the simulated EKF has no estimate and the endpoint sends no WIND.
+        assert veh.wind_estimate() is None and ep._build(wind_id) is None
+        assert ep._set_mode(mm.COPTER_MODE_GUIDED) == ep._arm(True, False) == ep._takeoff(4.0) == \
+            mav.MAV_RESULT_ACCEPTED
+        sim.run_for(3.0)
+        feed(ep._heartbeat(), ep.mav)
+        est = veh.wind_estimate()
+        assert np.linalg.norm(est) > 0.5  # the drag has started to show the wind
+        feed(ep._build(wind_id), ep.mav)
+        assert feed.v.wind_estimate() == pytest.approx(est, abs=1e-5)
+        # Known estimates: towards the east at 5 m/s, towards the north-west.
+        for w in ([5.0, 0.0, 0.0], [-2.0, 2.0, 0.0]):
+            monkeypatch.setattr(veh, "wind_estimate", lambda w=w: np.array(w))
+            feed(ep._build(wind_id), ep.mav)
+            assert feed.v.wind_estimate() == pytest.approx(w, abs=1e-5)
+    finally:
+        ep.close()

@@ -224,3 +224,10 @@ def test_pilot_override_stops_all_commands_without_fighting():
     s.hold()
     s.land()
     assert inner.calls == []
+
+
+def test_the_autopilots_wind_estimate_reaches_the_mission_through_the_safety_layer():
+    safe, inner = _safe()
+    assert safe.wind_estimate() is None
+    inner.wind_estimate = lambda: np.array([2.0, -1.0, 0.0])
+    assert safe.wind_estimate() == pytest.approx([2.0, -1.0, 0.0])

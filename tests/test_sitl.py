@@ -97,6 +97,13 @@ def test_endpoint_answers_documented_arducopter_messages(sitl):
         conn.mav.command_long_send(1, 1, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 3.0)
         assert _ack(conn, mav.MAV_CMD_NAV_TAKEOFF) == mav.MAV_RESULT_ACCEPTED
         _sim_wait(srv, lambda: veh.mode() == FlightMode.HOLD, 10.0, "take-off", conn=conn)
+        # WIND, unasked, at EXTRA3's rate, in ArduPilot's convention: air moving south is a wind
+        # from the north, direction 0.
+        veh.wind_estimate = lambda: np.array([0.0, -4.0, 0.0])
+        w = _recv(conn, "WIND", cond=lambda m: m.speed > 1.0)  # not one sent before the wind was set
+        assert (math.remainder(w.direction, 360.0), w.speed, w.speed_z) == \
+            pytest.approx((0.0, 4.0, 0.0), abs=1e-5)
+        del veh.wind_estimate
         lp = _latest(conn, "LOCAL_POSITION_NED")
         # NED z from the EKF origin, which is where the body's origin stood at boot (a gear
         # height above the ground point under the start), as ArduPilot's is.
@@ -161,11 +168,19 @@ def test_bridge_flies_the_simulated_vehicle(sitl):
     with v:
         v.connect()
         assert _sim_wait(srv, v.has_state, 5.0, "telemetry")
+        assert v.wind_estimate() is None  # on the ground the endpoint sends no WIND
         v.arm_and_takeoff(4.0)
         assert v.mode() == FlightMode.TAKEOFF
         _sim_wait(srv, lambda: v.mode() == FlightMode.HOLD, 12.0, "take-off complete")
         assert v.state().p_W[2] == pytest.approx(veh.state().p_W[2], abs=0.05)
         assert v.lidar_altitude() == pytest.approx(veh.state().p_W[2], abs=0.6)
+        # In the air the simulated EKF's wind estimate arrives as WIND (2 Hz, asked for by the
+        # bridge); it moves over seconds, so one half a period old is the same to centimetres.
+        _sim_wait(srv, lambda: v.wind_estimate() is not None, 3.0, "WIND")
+        assert v.wind_estimate() == pytest.approx(veh.wind_estimate(), abs=0.05)
+        veh.wind_estimate = lambda: np.array([-3.0, 4.0, 0.0])  # as if the EKF had found a wind
+        _sim_wait(srv, lambda: v.wind_estimate() == pytest.approx([-3.0, 4.0, 0.0], abs=1e-5), 3.0,
+                  "the new WIND")
         # Forward and left with a counter-clockwise turn, as the guidance commands it.
         p0, y0, t0 = v.state().p_W, v.state().yaw, srv.sim.t
         for _ in range(40):  # about 2 s at 20 Hz
@@ -200,6 +215,7 @@ def test_bridge_flies_the_simulated_vehicle(sitl):
         # detector's second once the throttle is at its lower limit: about 39 s of simulated time.
         _sim_wait(srv, lambda: v.mode() == FlightMode.LANDED, 50.0, "RTL and landing")
         assert np.linalg.norm(veh.state().p_W[:2] - start[:2]) < 1.0
+        assert v.wind_estimate() is None  # landed, though the endpoint still sends the wind set above
         assert v.error is None and v.watchdog_trips <= 1
 
 

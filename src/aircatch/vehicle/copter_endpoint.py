@@ -19,8 +19,9 @@ of ArduCopter's protocol the bridge uses:
 * MAV_CMD_DO_SET_SERVO on the arm's channel (PWM mapped linearly onto the stroke);
 * telemetry: LOCAL_POSITION_NED (relative to the EKF origin, which is the UAV's start position),
   ATTITUDE, ATTITUDE_QUATERNION, GLOBAL_POSITION_INT (around ArduPilot SITL's default home),
-  DISTANCE_SENSOR (the downward lidar, orientation 25), SYS_STATUS, HOME_POSITION, and the grab
-  switch as BUTTON_CHANGE (bit 0) and NAMED_VALUE_INT "GRAB"; COMMAND_ACK for every command;
+  DISTANCE_SENSOR (the downward lidar, orientation 25), SYS_STATUS, HOME_POSITION, WIND (the
+  simulated EKF's wind estimate, none on the ground), and the grab switch as BUTTON_CHANGE
+  (bit 0) and NAMED_VALUE_INT "GRAB"; COMMAND_ACK for every command;
   STATUSTEXT; a few PARAM_VALUEs and an empty mission so ground stations settle.
 
 The endpoint answers every address that sends to it (and any ``--out`` address): MAVProxy
@@ -66,9 +67,10 @@ HOME_LLA = (-35.363261, 149.165230, 584.0)
 _EARTH_R = 6378137.0
 # A client not heard from for this long (s) is no longer sent telemetry.
 CLIENT_TIMEOUT_S = 10.0
-# Default telemetry rates (Hz) before anyone asks: about ArduPilot's SRx_* defaults.
+# Default telemetry rates (Hz) before anyone asks: about ArduPilot's SRx_* defaults (WIND and
+# DISTANCE_SENSOR are both in the EXTRA3 group).
 _DEFAULT_RATES = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "LOCAL_POSITION_NED": 4.0, "ATTITUDE": 4.0,
-                  "GLOBAL_POSITION_INT": 4.0, "DISTANCE_SENSOR": 2.0, "NAMED_VALUE_INT": 5.0,
+                  "GLOBAL_POSITION_INT": 4.0, "DISTANCE_SENSOR": 2.0, "WIND": 2.0, "NAMED_VALUE_INT": 5.0,
                   "BUTTON_CHANGE": 1.0}
 _GUIDED_LIKE = (mm.COPTER_MODE_GUIDED, mm.COPTER_MODE_RTL, mm.COPTER_MODE_LOITER, mm.COPTER_MODE_BRAKE)
 # ArduCopter's range for GUID_TIMEOUT (s), from its parameter documentation.
@@ -211,7 +213,7 @@ class CopterEndpoint:
         elif typ == "REQUEST_DATA_STREAM":
             if self._for_me(m.target_system) and m.start_stop:
                 for name in ("LOCAL_POSITION_NED", "ATTITUDE", "GLOBAL_POSITION_INT", "DISTANCE_SENSOR",
-                             "SYS_STATUS"):
+                             "WIND", "SYS_STATUS"):
                     self.rates[mm.message_id(name)] = float(max(m.req_message_rate, 1))
         elif typ == "PARAM_REQUEST_LIST":
             for i, (k, v) in enumerate(sorted(self.params.items())):
@@ -521,6 +523,14 @@ class CopterEndpoint:
             d = hi + 1 if not math.isfinite(r) else int(round(r * 100))
             return A.MAVLink_distance_sensor_message(self._boot_ms(), lo, hi, min(d, 65535),
                                                      A.MAV_DISTANCE_SENSOR_LASER, 0, mm.ROTATION_DOWN, 1)
+        if mid == A.MAVLINK_MSG_ID_WIND:
+            # No estimate (on the ground, or no drag model): nothing is sent.  ArduCopter sends
+            # WIND only while its AHRS has an airspeed estimate (GCS_MAVLINK_Copter::send_wind),
+            # which EKF3 refuses with its wind states inhibited in the versions whose
+            # getAirSpdVec checks them; other versions send the held states, which the bridge
+            # ignores on the ground anyway.  Zeros here would be a calm nobody measured.
+            wind_W = self.veh.wind_estimate()
+            return None if wind_W is None else mm.wind_message(wind_W)
         if mid == A.MAVLINK_MSG_ID_SYS_STATUS:
             return A.MAVLink_sys_status_message(0, 0, 0, 200, 16000, 1000, 80, 0, 0, 0, 0, 0, 0)
         if mid == A.MAVLINK_MSG_ID_BUTTON_CHANGE:

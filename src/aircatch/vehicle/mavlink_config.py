@@ -68,10 +68,11 @@ class MavlinkConfig(StrictModel):
     command_retries: Annotated[Int, Field(ge=0, le=10)] = 3
     # Telemetry requested with MAV_CMD_SET_MESSAGE_INTERVAL (Hz).  ArduPilot's SRx_* defaults
     # are far slower (1-4 Hz) than the guidance needs; the camera poses are interpolated in the
-    # position and attitude streams at each frame's time, so those run at 50 Hz.
+    # position and attitude streams at each frame's time, so those run at 50 Hz.  WIND (the
+    # EKF's wind estimate) at 2 Hz: its states move over seconds, faster would say nothing new.
     message_rates_hz: dict[str, MavlinkRate] = Field(default_factory=lambda: {
         "LOCAL_POSITION_NED": 50.0, "ATTITUDE": 50.0, "DISTANCE_SENSOR": 20.0,
-        "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "GLOBAL_POSITION_INT": 5.0})
+        "HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "GLOBAL_POSITION_INT": 5.0, "WIND": 2.0})
     # Velocity set-points are re-sent at this rate while fresh (the guidance rate), at least as
     # often as the guidance must command.
     stream_rate_hz: Annotated[Float, Field(ge=MIN_GUIDANCE_RATE_HZ, le=MAX_MAVLINK_RATE_HZ)] = 20.0

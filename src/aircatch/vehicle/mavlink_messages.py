@@ -23,10 +23,17 @@ So the body-velocity set-point is mask 0x05C7 (1479) in frame 9: the brief's 0x0
 sets bit 10 (POSITION_TARGET_TYPEMASK_FORCE_SET, 512), which asks for "force instead of
 acceleration"; ArduCopter ignores it while accelerations are ignored, but it is not what the
 documentation uses, so it is not sent.
+
+WIND (ardupilotmega, id 168), from ArduPilot's source: the AHRS wind estimate ``wind`` is NED,
+"positive is air moving in the direction of the axis" (NavEKF3::getWind; EKF3 leaves ``wind.z``
+0), and GCS_MAVLINK_Copter::send_wind (ArduCopter/GCS_Mavlink.cpp, as Plane's and Blimp's) sends
+``direction = degrees(atan2f(-wind.y, -wind.x))``, the way the wind comes *from*, clockwise from
+north, ``speed = wind.length()``, ``speed_z = wind.z``.  It is in the EXTRA3 stream group.
 """
 
 from __future__ import annotations
 
+import math
 import os
 
 os.environ.setdefault("MAVLINK20", "1")  # BUTTON_CHANGE and NAMED_VALUE_* need MAVLink 2
@@ -36,7 +43,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
 from aircatch.messages import BodyVelocityCommand, PositionCommand  # noqa: E402
 from aircatch.vehicle.frames import (  # noqa: E402
-    enu_to_ned, flu_to_frd, yaw_enu_to_ned, yaw_rate_enu_to_ned)
+    enu_to_ned, flu_to_frd, ned_to_enu, yaw_enu_to_ned, yaw_rate_enu_to_ned)
 
 # --------------------------------------------------------------------------- ArduCopter modes
 # ArduCopter's custom_mode numbers (pymavlink mode_mapping_acm; ArduCopter mode.h).
@@ -145,6 +152,31 @@ def message_interval_command(message_id: int, rate_hz: float, target_system: int
     """MAV_CMD_SET_MESSAGE_INTERVAL: param1 the message id, param2 the interval (us)."""
     return command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, target_system, target_component,
                         message_id, 1e6 / rate_hz, confirmation=confirmation)
+
+
+def wind_message(wind_W) -> mav.MAVLink_wind_message:
+    """WIND for a wind ``wind_W`` (3,) (m/s, world ENU, the way the air moves), encoded as
+    ArduPilot's send_wind encodes its NED estimate (module docstring)."""
+    n, e, d = (float(x) for x in enu_to_ned(wind_W))
+    return mav.MAVLink_wind_message(math.degrees(math.atan2(-e, -n)), math.sqrt(n * n + e * e + d * d), d)
+
+
+def wind_from_message(msg) -> np.ndarray:
+    """The horizontal wind (3,) (m/s, world ENU, the way the air moves, z = 0) of a WIND message:
+    the inverse of :func:`wind_message`.  ``speed_z`` is left out: EKF3 does not estimate it and
+    :meth:`Vehicle.wind_estimate` is horizontal.
+
+    Raises
+    ------
+    ValueError
+        If the direction or the speed is not finite, or the speed is negative (a length never is).
+    """
+    direction, speed = float(msg.direction), float(msg.speed)
+    if not (math.isfinite(direction) and math.isfinite(speed) and speed >= 0.0):
+        raise ValueError(f"WIND with direction {direction} deg and speed {speed} m/s is not a wind")
+    a = math.radians(direction)
+    # The air moves the opposite way to where it comes from.
+    return ned_to_enu((-speed * math.cos(a), -speed * math.sin(a), 0.0))
 
 
 def message_id(name: str) -> int:

@@ -17,9 +17,9 @@ What it does, as ArduPilot documents it for Copter in GUIDED
 * position: MAV_FRAME_LOCAL_NED relative to the EKF origin, with the heading;
 * LAND (mode 9) and RTL (mode 6);
 * reads LOCAL_POSITION_NED, ATTITUDE (or ATTITUDE_QUATERNION), DISTANCE_SENSOR (the downward
-  lidar), HEARTBEAT (mode, armed), STATUSTEXT, SYS_STATUS, and the grab switch (BUTTON_CHANGE,
-  NAMED_VALUE_INT/FLOAT or RC_CHANNELS) into the simulator's types: ENU positions, FLU rates,
-  q_WB body FLU -> world ENU;
+  lidar), HEARTBEAT (mode, armed, landed), STATUSTEXT, SYS_STATUS, WIND (the EKF's wind
+  estimate) and the grab switch (BUTTON_CHANGE, NAMED_VALUE_INT/FLOAT or RC_CHANNELS) into the
+  simulator's types: ENU positions and winds, FLU rates, q_WB body FLU -> world ENU;
 * drives the arm's rack servo with MAV_CMD_DO_SET_SERVO.
 
 Threads: a reader (all incoming messages), a ticker (heartbeat, velocity stream and watchdog,
@@ -65,6 +65,20 @@ class VehicleCommandError(AircatchError):
 _REFUSAL_TEXT_WAIT_S = 0.3
 # A text this shortly before the ack (s) may still be the explanation (a pre-arm check's report).
 _REFUSAL_TEXT_BEFORE_S = 1.0
+# WIND older than this many of its stream periods is stale: a telemetry radio drops one or two in
+# a row, and EKF3's wind states move over seconds (EK3_WIND_P_NSE), so a message a few periods
+# old still holds the wind; a longer silence means the autopilot stopped sending it (ArduCopter
+# sends WIND only while its AHRS has an airspeed estimate, GCS_MAVLINK_Copter::send_wind).
+_WIND_STALE_PERIODS = 4
+# The stream rate assumed when mavlink.message_rates_hz does not ask for WIND (Hz): the slowest
+# at which an estimate that moves over seconds is still worth reading.
+_WIND_UNREQUESTED_HZ = 1.0
+# Messages whose refused SET_MESSAGE_INTERVAL does not call for the stream-group fallback: a
+# firmware that refuses WIND alone does not send it at all (older ArduCopter left MSG_WIND
+# "unused" in its try_send_message; builds without AP_MAVLINK_MSG_WIND_ENABLED), so no stream
+# group would bring it, and REQUEST_DATA_STREAM would set every group's rate over the intervals
+# just set for the messages that matter.
+_OPTIONAL_MESSAGES = frozenset({"WIND"})
 
 
 class _Phase(enum.Enum):
@@ -190,6 +204,7 @@ class MavlinkVehicle(Vehicle):
         self._hb_t = -math.inf
         self._custom_mode: int | None = None
         self._armed = False
+        self._system_status: int | None = None
         self._p_ned = None
         self._v_ned = None
         self._pos_t = -math.inf
@@ -206,6 +221,10 @@ class MavlinkVehicle(Vehicle):
         self._warned_no_lidar = False
         self._grab = False
         self._grab_t = -math.inf
+        self._wind_W: np.ndarray | None = None
+        self._wind_t = -math.inf
+        self._wind_stale_s = _WIND_STALE_PERIODS / cfg.message_rates_hz.get("WIND", _WIND_UNREQUESTED_HZ)
+        self._warned_bad_wind = False
         self.battery_remaining_pct: int | None = None
         self.status_texts: deque[tuple[float, int, str]] = deque(maxlen=100)
         # Commanding state.
@@ -430,9 +449,9 @@ class MavlinkVehicle(Vehicle):
                 self.intervals_ok[name] = False
                 refused.append(name)
                 log.warning("%s", e)
-        if refused:
+        if any(name not in _OPTIONAL_MESSAGES for name in refused):
             # Older firmware: the classic stream groups (POSITION holds LOCAL_POSITION_NED,
-            # EXTRA1 ATTITUDE, EXTRA3 DISTANCE_SENSOR).
+            # EXTRA1 ATTITUDE, EXTRA3 DISTANCE_SENSOR and WIND).
             hz = int(min(10, max(self.cfg.message_rates_hz.values())))
             self._send(mav.MAVLink_request_data_stream_message(ts, tc, mav.MAV_DATA_STREAM_ALL, hz, 1))
 
@@ -547,6 +566,7 @@ class MavlinkVehicle(Vehicle):
                     return
                 self._hb_t = now
                 self._custom_mode = int(m.custom_mode)
+                self._system_status = int(m.system_status)
                 armed = bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
                 if armed != self._armed:
                     log.info("%s: %s", self.name, "armed" if armed else "disarmed")
@@ -587,6 +607,8 @@ class MavlinkVehicle(Vehicle):
                         "%s autopilot: %s", self.name, text)
             elif typ == "SYS_STATUS":
                 self.battery_remaining_pct = int(m.battery_remaining)
+            elif typ == "WIND":
+                self._on_wind(m, now)
             elif self.grab_cfg is not None:
                 self._on_grab_message(typ, m, now)
 
@@ -600,6 +622,18 @@ class MavlinkVehicle(Vehicle):
             return
         hist.append((tb, *values))
         self._offsets.append((now, tb - now))
+
+    def _on_wind(self, m, now: float) -> None:
+        try:
+            wind_W = mm.wind_from_message(m)
+        except ValueError as e:
+            # Once per run of bad messages: at the stream rate one warning each would bury the log.
+            if not self._warned_bad_wind:
+                log.warning("%s: %s: ignored", self.name, e)
+            self._warned_bad_wind = True
+            return
+        self._wind_W, self._wind_t = wind_W, now
+        self._warned_bad_wind = False
 
     def _on_grab_message(self, typ: str, m, now: float) -> None:
         g = self.grab_cfg
@@ -852,6 +886,31 @@ class MavlinkVehicle(Vehicle):
         ts, tc = self.target_system, self.target_component
         self._enqueue(lambda: self._command(lambda c: mm.arm_command(False, ts, tc, force, c),
                                             mav.MAV_CMD_COMPONENT_ARM_DISARM, "disarming"), wait)
+
+    def wind_estimate(self) -> np.ndarray | None:
+        """ArduPilot's wind estimate from its WIND messages (m/s, world ENU, the way the air moves,
+        z = 0; the convention in :mod:`aircatch.vehicle.mavlink_messages`).
+
+        None before the first WIND, once the last is older than a few stream periods, and while
+        the vehicle is on the ground: disarmed, or armed with its heartbeat's ``system_status``
+        STANDBY, which ArduCopter sends while ``land_complete``.  On the ground EKF3 holds its wind
+        states (NavEKF3_core::setWindMagStateLearningMode inhibits them there), so what it sends
+        is no measurement.
+
+        On a multirotor EKF3 estimates the wind from the drag only with a drag model
+        (ArduPilot's "Windspeed Estimation and Baro Compensation",
+        https://ardupilot.org/copter/docs/airspeed-estimation.html): ``EK3_DRAG_BCOEF_X`` and
+        ``EK3_DRAG_BCOEF_Y`` (kg/m^2, about the mass over the frontal and the side area) and
+        ``EK3_DRAG_MCOEF`` (1/s, the rotors' momentum drag from a test flight).  All three are 0 by
+        default, and a vehicle without them may still send WIND, a calm that was never measured;
+        nothing in the message tells the two apart, so set them (docs/flying.md).
+        """
+        with self._lock:
+            if self._wind_W is None or self.clock() - self._wind_t > self._wind_stale_s:
+                return None
+            if not self._armed or self._system_status == mav.MAV_STATE_STANDBY:
+                return None
+            return self._wind_W.copy()
 
     def lidar_altitude(self) -> float:
         """The downward rangefinder's range (m; inf beyond its reach).  Without one (or with its

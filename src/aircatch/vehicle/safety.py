@@ -295,6 +295,9 @@ class SafeVehicle(Vehicle):
     def lidar_altitude(self) -> float:
         return self.inner.lidar_altitude()
 
+    def wind_estimate(self) -> np.ndarray | None:
+        return self.inner.wind_estimate()
+
     def set_arm_extension(self, extension_m: float) -> None:
         self.inner.set_arm_extension(extension_m)
 
