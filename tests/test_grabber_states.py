@@ -32,6 +32,7 @@ class RecordingVehicle(Vehicle):
         self.commands, self.positions, self.arm = [], [], 0.0
         self.switch = False
         self.landed_called = False
+        self.wind = None
 
     def state(self):
         return VehicleState(0.0, self.p.copy(), np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3))
@@ -60,6 +61,9 @@ class RecordingVehicle(Vehicle):
 
     def set_arm_extension(self, extension_m):
         self.arm = extension_m
+
+    def wind_estimate(self):
+        return self.wind
 
     def grab_switch(self):
         return self.switch
@@ -324,6 +328,25 @@ def test_no_run_in_on_a_ball_flying_away_from_the_ring_until_it_comes_back(make_
     _run(agent, veh, t, 13.0)
     start = next(t for t, s in agent.log if s.startswith("approach"))
     assert 9.0 < start < 13.0
+
+
+@pytest.mark.parametrize("wind, lines_up", [(None, True), ((-6.0, 0.0, 0.0), True), ((0.0, -6.0, 0.0), False),
+                                             ((1.5, 0.0, 0.0), True)])
+def test_in_wind_the_grabber_lines_up_only_downwind_of_the_ball(make_scenario, wind, lines_up):
+    # A still ball 3.5 m ahead (+x).  In calm air, in a head wind (the air moving west, past the
+    # ball towards us) or in a tail wind too light to lean the rod, the grabber lines up where it
+    # is.  With the air moving south, the rod leans across the basket: it circles to the south
+    # of the ball (to its right) and does not line up from here.
+    agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, r_ee=lambda t: 2.8,
+                             wait=False)
+    veh.wind = None if wind is None else np.array(wind)
+    _run(agent, veh, 0.0, 8.0)
+    assert ("align" in _states(agent)) == lines_up
+    sideways = [c.v_B[1] for c in veh.commands[-50:]]
+    if lines_up:
+        assert max(abs(v) for v in sideways) < 0.2
+    else:
+        assert max(sideways) < -1.0
 
 
 def test_no_run_in_on_a_ball_whose_speed_keeps_changing(make_scenario):

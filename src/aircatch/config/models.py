@@ -629,6 +629,14 @@ class GrabberMissionConfig(StrictModel):
     # out of a turn-round on another line) crosses the ring's line at its own speed, and the
     # grabber goes back to tracking to circle onto it.
     path_realign_deg: Annotated[Float, Field(gt=0.0, le=90.0)] = 30.0
+    # In wind the stand-off keeps the rod's lean inside the slot along the ring's top
+    # (guidance/path_alignment.py).  The rod leans lean_ref_deg in air moving past the ball at
+    # lean_ref_airspeed_mps (ours at 6 m/s: the 60 g ball's and the 50 g rod's drag, Cd 0.47 and
+    # 1.1, against their weights; tan(lean) grows with the speed squared); seen along the basket's
+    # axis it must stay lean_margin_deg inside the slot's half-angle, for its swing in gusts.
+    lean_ref_airspeed_mps: Pos = 6.0
+    lean_ref_deg: Annotated[Float, Field(ge=0.0, lt=90.0)] = 30.0
+    lean_margin_deg: Annotated[Float, Field(ge=0.0, lt=60.0)] = 10.0
     # Relative speed at which the ring goes through the ball (m/s): fast enough that the
     # impact pulls the ball off its attachment, slow enough that the basket keeps it.
     closing_speed_mps: Pos = 1.4
@@ -822,6 +830,10 @@ class UavConfig(StrictModel):
                 f"airframe's limit airframe.max_speed_mps ({self.airframe.max_speed_mps})")
         if self.role == Role.GRABBER and self.manipulator is None:
             raise ValueError("a grabber needs a manipulator")
+        if self.role == Role.GRABBER and self.grabber.lean_margin_deg >= self.manipulator.slot_half_angle_deg:
+            raise ValueError(f"grabber.lean_margin_deg ({self.grabber.lean_margin_deg}) must be below "
+                             f"manipulator.slot_half_angle_deg ({self.manipulator.slot_half_angle_deg}): no "
+                             "lean of the rod would fit the slot")
         if self.manipulator is not None and self.manipulator.mass_kg >= self.airframe.mass_kg:
             raise ValueError(f"manipulator.mass_kg ({self.manipulator.mass_kg}) must be below airframe.mass_kg "
                              f"({self.airframe.mass_kg}), which includes it")

@@ -11,6 +11,21 @@ drone straight above it), so of the two places the nearer is taken: the grabber 
 quarter turn, and a turn-round that puts it ahead of the ball instead of behind needs none.
 (The paper's moving target flew slowly along a line and was chased from behind; circling onto
 the line from wherever the grabber arrived, and taking either end of it, are ours.)
+
+In wind the rod leans: the air moving past the ball (the wind less the ball's velocity) pushes
+it downwind of the drone, about 30 deg at 6 m/s (its drag and the rod's against their weights,
+growing with the square of the air's speed).  A rod leaning across the basket's axis meets the
+ring's rim beside the slot along its top, and one leaning back over the grabber meets the claws
+before the ball is in: the ring pulls the ball off and the freed rod swings into the propellers
+(collaborative_windy: 21 of 200 trials).  Seen along the basket's axis at an angle d to the
+direction the rod leans away in, a rod leaning by L stands atan(tan L sin d) off vertical in the
+ring's plane; that must stay inside the slot (less a margin for its swing), which leaves a window
+of line-of-sight directions round "into the air" (:func:`lean_window`).  Inside it the ball's
+line is still preferred: its nearer end if it lies in the window, else the window's edge nearest
+the end the ball comes towards us from.  Not straight into the air: with the ball flying across
+the wind that puts the grabber partly in its wake on both legs of its line, where no run-in starts
+(the ball recedes from the ring: 15 of 100 windy trials timed out so).  (Ours: the paper names
+wind at the terminal phase among its failures and says no more.)
 """
 
 from __future__ import annotations
@@ -26,6 +41,50 @@ def course_bearing_error(v_ball_W: np.ndarray, bearing_rad: float) -> float:
     the line of sight."""
     course = math.atan2(float(v_ball_W[1]), float(v_ball_W[0]))
     return math.remainder(course - bearing_rad, math.pi)
+
+
+def rod_lean(air_speed_mps: float, ref_speed_mps: float, ref_lean_rad: float) -> float:
+    """The rod's lean from vertical (rad) in air moving past the ball at ``air_speed_mps``, from
+    its lean at a reference speed: the drag on ball and rod grows with the square of the speed
+    against their constant weights, so tan(lean) does."""
+    return math.atan(math.tan(ref_lean_rad) * (air_speed_mps / ref_speed_mps) ** 2)
+
+
+def lean_window(lean_rad: float, max_across_rad: float) -> float:
+    """Half-width (rad) of the window of line-of-sight directions, round the one facing into the
+    air past the ball, from which a rod leaning by ``lean_rad`` stands at most ``max_across_rad``
+    off vertical in the ring's plane: asin(tan max / tan lean), or a half turn for a rod that
+    leans no further than that anyway."""
+    t = math.tan(lean_rad)
+    return math.pi if t <= math.tan(max_across_rad) else math.asin(math.tan(max_across_rad) / t)
+
+
+def standoff_error(v_ball_W: np.ndarray, wind_W: np.ndarray, bearing_rad: float, half_window_rad: float,
+                   min_speed_mps: float) -> float | None:
+    """How far round the ball (rad, [-pi, pi], the sign of :func:`course_bearing_error`) our line
+    of sight ``bearing_rad`` still has to turn: into the window of ``half_window_rad`` round the
+    direction facing into the air past the ball, onto the ball's line where the window allows
+    (module docstring).  None where nothing constrains it: a full window and a ball slower than
+    ``min_speed_mps``."""
+    into = math.atan2(float(v_ball_W[1] - wind_W[1]), float(v_ball_W[0] - wind_W[0]))
+
+    def clamp(a: float) -> float:
+        off = math.remainder(a - into, 2 * math.pi)
+        return into + max(-half_window_rad, min(half_window_rad, off))
+
+    moving = math.hypot(float(v_ball_W[0]), float(v_ball_W[1])) >= min_speed_mps
+    if not moving:
+        if half_window_rad >= math.pi:
+            return None
+        return math.remainder(clamp(bearing_rad) - bearing_rad, 2 * math.pi)
+    course = math.atan2(float(v_ball_W[1]), float(v_ball_W[0]))
+    ends = [a for a in (course, course + math.pi) if abs(math.remainder(a - into, 2 * math.pi)) <= half_window_rad]
+    if ends:
+        goal = min(ends, key=lambda a: abs(math.remainder(a - bearing_rad, 2 * math.pi)))
+    else:
+        # Ahead of the ball (it comes our way, course + pi), as far round as the window allows.
+        goal = clamp(course + math.pi)
+    return math.remainder(goal - bearing_rad, 2 * math.pi)
 
 
 def orbit_velocity(error_rad: float, range_m: float, gain: float, max_speed_mps: float) -> float:

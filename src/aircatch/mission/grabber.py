@@ -21,7 +21,8 @@ import numpy as np
 from aircatch.errors import AircatchError
 from aircatch.geometry.rotations import camera_rotation
 from aircatch.guidance.image_pd import ImageTarget, add_target_velocity, camera_to_heading_frame, image_pd
-from aircatch.guidance.path_alignment import course_bearing_error, orbit_velocity
+from aircatch.guidance.path_alignment import (course_bearing_error, lean_window, orbit_velocity, rod_lean,
+                                              standoff_error)
 from aircatch.guidance.target_switch import TargetSwitch, VisualTarget
 from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, PositionCommand, TrackState
 from aircatch.mission.agent import Agent, image_target
@@ -612,13 +613,24 @@ class GrabberAgent(Agent):
             math.hypot(*(v_fast - v_slow)[:2]) <= self.mc.steady_ball_mps
 
     def _path_error(self, t, st, v_ball: np.ndarray) -> float | None:
-        """The ball's course less our line of sight to it, modulo a half turn (rad), or None
-        while the ball is too slow for its course to mean anything."""
+        """How far round the ball the stand-off still has to circle (rad), or None where it may
+        stay (guidance/path_alignment.py): onto the ball's line, modulo a half turn, in calm air
+        or with no wind estimate; in wind within the window that keeps the rod's lean in the
+        ring's slot."""
         est = self._fresh_estimate(t)
-        if est is None or math.hypot(v_ball[0], v_ball[1]) < self.mc.path_min_speed_mps:
+        if est is None:
             return None
         d = est[0] - st.p_W
-        return course_bearing_error(v_ball, math.atan2(d[1], d[0]))
+        bearing = math.atan2(d[1], d[0])
+        wind = self.vehicle.wind_estimate()
+        if wind is None:
+            if math.hypot(v_ball[0], v_ball[1]) < self.mc.path_min_speed_mps:
+                return None
+            return course_bearing_error(v_ball, bearing)
+        lean = rod_lean(math.hypot(*(wind - v_ball)[:2]), self.mc.lean_ref_airspeed_mps,
+                        math.radians(self.mc.lean_ref_deg))
+        half = lean_window(lean, math.radians(self.cfg.manipulator.slot_half_angle_deg - self.mc.lean_margin_deg))
+        return standoff_error(v_ball, wind, bearing, half, self.mc.path_min_speed_mps)
 
     def _own_view(self, t) -> bool:
         """One of our own cameras has seen the ball within the lost time-out."""
