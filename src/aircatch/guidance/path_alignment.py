@@ -20,9 +20,12 @@ before the ball is in: the ring pulls the ball off and the freed rod swings into
 (collaborative_windy: 21 of 200 trials).  Seen along the basket's axis at an angle d to the
 direction the rod leans away in, a rod leaning by L stands atan(tan L sin d) off vertical in the
 ring's plane; that must stay inside the slot (less a margin for its swing), which leaves a window
-of line-of-sight directions round "into the air" (:func:`lean_window`).  Inside it the ball's
-line is still preferred: its nearer end if it lies in the window, else the window's edge nearest
-the end the ball comes towards us from.  Not straight into the air: with the ball flying across
+of line-of-sight directions round "into the air" (:func:`lean_window`).  The air past the ball
+changes with the ball's own velocity, and a target on a line turns round every 8-16 s: the
+window taken is the one that serves both legs (for the ball's velocity and its reverse) where
+they overlap, so a turn-round does not send the grabber circling 50 deg round the ball each time.
+Inside it the ball's line is still preferred: its nearer end if it lies in the window, else the
+window's edge nearest the end the ball comes towards us from.  Not straight into the air: with the ball flying across
 the wind that puts the grabber partly in its wake on both legs of its line, where no run-in starts
 (the ball recedes from the ring: 15 of 100 windy trials timed out so).  (Ours: the paper names
 wind at the terminal phase among its failures and says no more.)
@@ -31,6 +34,7 @@ wind at the terminal phase among its failures and says no more.)
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -43,6 +47,21 @@ def course_bearing_error(v_ball_W: np.ndarray, bearing_rad: float) -> float:
     return math.remainder(course - bearing_rad, math.pi)
 
 
+class Window(NamedTuple):
+    """Line-of-sight directions (bearings from us to the ball) within ``half_rad`` of
+    ``centre_rad``; a half-width of pi is every direction."""
+
+    centre_rad: float
+    half_rad: float
+
+    def contains(self, a: float) -> bool:
+        return abs(math.remainder(a - self.centre_rad, 2 * math.pi)) <= self.half_rad
+
+    def clamp(self, a: float) -> float:
+        off = math.remainder(a - self.centre_rad, 2 * math.pi)
+        return self.centre_rad + max(-self.half_rad, min(self.half_rad, off))
+
+
 def rod_lean(air_speed_mps: float, ref_speed_mps: float, ref_lean_rad: float) -> float:
     """The rod's lean from vertical (rad) in air moving past the ball at ``air_speed_mps``, from
     its lean at a reference speed: the drag on ball and rod grows with the square of the speed
@@ -50,40 +69,54 @@ def rod_lean(air_speed_mps: float, ref_speed_mps: float, ref_lean_rad: float) ->
     return math.atan(math.tan(ref_lean_rad) * (air_speed_mps / ref_speed_mps) ** 2)
 
 
-def lean_window(lean_rad: float, max_across_rad: float) -> float:
-    """Half-width (rad) of the window of line-of-sight directions, round the one facing into the
-    air past the ball, from which a rod leaning by ``lean_rad`` stands at most ``max_across_rad``
-    off vertical in the ring's plane: asin(tan max / tan lean), or a half turn for a rod that
+def lean_window(lean_rad: float, max_across_rad: float, into_rad: float) -> Window:
+    """The line-of-sight directions, round ``into_rad`` (facing into the air past the ball), from
+    which a rod leaning by ``lean_rad`` stands at most ``max_across_rad`` off vertical in the
+    ring's plane: a half-width of asin(tan max / tan lean), or every direction for a rod that
     leans no further than that anyway."""
     t = math.tan(lean_rad)
-    return math.pi if t <= math.tan(max_across_rad) else math.asin(math.tan(max_across_rad) / t)
+    half = math.pi if t <= math.tan(max_across_rad) else math.asin(math.tan(max_across_rad) / t)
+    return Window(into_rad, half)
 
 
-def standoff_error(v_ball_W: np.ndarray, wind_W: np.ndarray, bearing_rad: float, half_window_rad: float,
-                   min_speed_mps: float) -> float | None:
+def air_past_ball_window(v_ball_W: np.ndarray, wind_W: np.ndarray, max_across_rad: float, ref_speed_mps: float,
+                         ref_lean_rad: float) -> Window:
+    """:func:`lean_window` for a ball flying at ``v_ball_W`` in ``wind_W`` (m/s, world)."""
+    ax, ay = float(wind_W[0] - v_ball_W[0]), float(wind_W[1] - v_ball_W[1])
+    lean = rod_lean(math.hypot(ax, ay), ref_speed_mps, ref_lean_rad)
+    return lean_window(lean, max_across_rad, math.atan2(-ay, -ax))
+
+
+def intersect(a: Window, b: Window) -> Window | None:
+    """The directions in both windows (each narrower than a half turn, or whole), or None."""
+    if a.half_rad >= math.pi:
+        return b
+    if b.half_rad >= math.pi:
+        return a
+    d = math.remainder(b.centre_rad - a.centre_rad, 2 * math.pi)
+    lo, hi = max(-a.half_rad, d - b.half_rad), min(a.half_rad, d + b.half_rad)
+    if lo > hi:
+        return None
+    return Window(a.centre_rad + (lo + hi) / 2, (hi - lo) / 2)
+
+
+def standoff_error(v_ball_W: np.ndarray, bearing_rad: float, window: Window, min_speed_mps: float) -> float | None:
     """How far round the ball (rad, [-pi, pi], the sign of :func:`course_bearing_error`) our line
-    of sight ``bearing_rad`` still has to turn: into the window of ``half_window_rad`` round the
-    direction facing into the air past the ball, onto the ball's line where the window allows
-    (module docstring).  None where nothing constrains it: a full window and a ball slower than
-    ``min_speed_mps``."""
-    into = math.atan2(float(v_ball_W[1] - wind_W[1]), float(v_ball_W[0] - wind_W[0]))
-
-    def clamp(a: float) -> float:
-        off = math.remainder(a - into, 2 * math.pi)
-        return into + max(-half_window_rad, min(half_window_rad, off))
-
+    of sight ``bearing_rad`` still has to turn: into ``window``, onto the ball's line where the
+    window allows (module docstring).  None where nothing constrains it: a whole window and a ball
+    slower than ``min_speed_mps``."""
     moving = math.hypot(float(v_ball_W[0]), float(v_ball_W[1])) >= min_speed_mps
     if not moving:
-        if half_window_rad >= math.pi:
+        if window.half_rad >= math.pi:
             return None
-        return math.remainder(clamp(bearing_rad) - bearing_rad, 2 * math.pi)
+        return math.remainder(window.clamp(bearing_rad) - bearing_rad, 2 * math.pi)
     course = math.atan2(float(v_ball_W[1]), float(v_ball_W[0]))
-    ends = [a for a in (course, course + math.pi) if abs(math.remainder(a - into, 2 * math.pi)) <= half_window_rad]
+    ends = [a for a in (course, course + math.pi) if window.contains(a)]
     if ends:
         goal = min(ends, key=lambda a: abs(math.remainder(a - bearing_rad, 2 * math.pi)))
     else:
         # Ahead of the ball (it comes our way, course + pi), as far round as the window allows.
-        goal = clamp(course + math.pi)
+        goal = window.clamp(course + math.pi)
     return math.remainder(goal - bearing_rad, 2 * math.pi)
 
 

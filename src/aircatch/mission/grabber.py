@@ -21,7 +21,7 @@ import numpy as np
 from aircatch.errors import AircatchError
 from aircatch.geometry.rotations import camera_rotation
 from aircatch.guidance.image_pd import ImageTarget, add_target_velocity, camera_to_heading_frame, image_pd
-from aircatch.guidance.path_alignment import (course_bearing_error, lean_window, orbit_velocity, rod_lean,
+from aircatch.guidance.path_alignment import (air_past_ball_window, course_bearing_error, intersect, orbit_velocity,
                                               standoff_error)
 from aircatch.guidance.target_switch import TargetSwitch, VisualTarget
 from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, PositionCommand, TrackState
@@ -616,7 +616,7 @@ class GrabberAgent(Agent):
         """How far round the ball the stand-off still has to circle (rad), or None where it may
         stay (guidance/path_alignment.py): onto the ball's line, modulo a half turn, in calm air
         or with no wind estimate; in wind within the window that keeps the rod's lean in the
-        ring's slot."""
+        ring's slot on both legs of the ball's line where there is one, else on this leg."""
         est = self._fresh_estimate(t)
         if est is None:
             return None
@@ -627,10 +627,10 @@ class GrabberAgent(Agent):
             if math.hypot(v_ball[0], v_ball[1]) < self.mc.path_min_speed_mps:
                 return None
             return course_bearing_error(v_ball, bearing)
-        lean = rod_lean(math.hypot(*(wind - v_ball)[:2]), self.mc.lean_ref_airspeed_mps,
-                        math.radians(self.mc.lean_ref_deg))
-        half = lean_window(lean, math.radians(self.cfg.manipulator.slot_half_angle_deg - self.mc.lean_margin_deg))
-        return standoff_error(v_ball, wind, bearing, half, self.mc.path_min_speed_mps)
+        max_across = math.radians(self.cfg.manipulator.slot_half_angle_deg - self.mc.lean_margin_deg)
+        legs = [air_past_ball_window(v, wind, max_across, self.mc.lean_ref_airspeed_mps, math.radians(self.mc.lean_ref_deg))
+                for v in (v_ball, -v_ball)]
+        return standoff_error(v_ball, bearing, intersect(*legs) or legs[0], self.mc.path_min_speed_mps)
 
     def _own_view(self, t) -> bool:
         """One of our own cameras has seen the ball within the lost time-out."""
