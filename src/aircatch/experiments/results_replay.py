@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing
 import shlex
 import sys
 from collections import defaultdict
@@ -145,7 +146,11 @@ def replay_all(replays: list[Replay], workers: int = 1, progress: bool = False) 
             _replay_one(r)
             bar.update(1)
     else:
-        with ProcessPoolExecutor(max_workers=min(workers, len(replays))) as ex:
+        # Spawned, not forked: the workers render videos through EGL, and a child forked from a
+        # process that has rendered before (Mesa's llvmpipe threads hold its locks) waits on them
+        # for ever (the whole test suite hung so).
+        with ProcessPoolExecutor(max_workers=min(workers, len(replays)),
+                                 mp_context=multiprocessing.get_context("spawn")) as ex:
             for _ in ex.map(_replay_one, replays):
                 bar.update(1)
     bar.close()
