@@ -127,13 +127,17 @@ def _check_runs(runs: list, path: Path, what: str) -> None:
             _field(r, key, kinds, path, f"{what}[{i}] ")
 
 
-def read_campaign(path: Path, rel: Path) -> Section:
-    """A campaign's section from its ``campaign.json``, whose totals must agree with its runs."""
+def _described_mapping(path: Path, what: str) -> tuple[dict, str, str]:
+    """A JSON file that must be ``what``: its mapping, scenario name and camera mode."""
     data = _load_json(path)
     if not isinstance(data, dict):
-        raise ResultsError(f"{path}: not a campaign summary (a mapping with 'runs')")
-    scenario = _field(data, "scenario", (str,), path)
-    camera = _camera(data, path)
+        raise ResultsError(f"{path}: not {what}")
+    return data, _field(data, "scenario", (str,), path), _camera(data, path)
+
+
+def read_campaign(path: Path, rel: Path) -> Section:
+    """A campaign's section from its ``campaign.json``, whose totals must agree with its runs."""
+    data, scenario, camera = _described_mapping(path, "a campaign summary (a mapping with 'runs')")
     runs = _field(data, "runs", (list,), path)
     _check_runs(runs, path, "runs")
     wall = _field(data, "wall_s", (int, float), path)
@@ -165,11 +169,7 @@ def _read_table(path: Path) -> list[dict]:
 def read_sweep(folder: Path, rel: Path) -> Section:
     """A sweep's section from its ``sweep.json`` (scenario, camera, points) and its table."""
     spec_path = folder / SPEC
-    spec = _load_json(spec_path)
-    if not isinstance(spec, dict):
-        raise ResultsError(f"{spec_path}: not a sweep description (a mapping with 'points')")
-    scenario = _field(spec, "scenario", (str,), spec_path)
-    camera = _camera(spec, spec_path)
+    spec, scenario, camera = _described_mapping(spec_path, "a sweep description (a mapping with 'points')")
     points = _field(spec, "points", (list,), spec_path)
     if not points or not all(isinstance(p, dict) and p for p in points):
         raise ResultsError(f"{spec_path}: 'points' must be a non-empty list of parameter mappings")
