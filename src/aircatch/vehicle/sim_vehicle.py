@@ -46,8 +46,12 @@ class SimVehicle(Vehicle):
         # A noise-free sensor hands the true quaternion through: its matrix is already known.
         self._R_est = s.R if q is s.q else quat_to_rows(q)
         self._yaw_est = math.atan2(self._R_est[3], self._R_est[0])
-        airborne = self.autopilot.mode not in (FlightMode.DISARMED, FlightMode.LANDED)
-        self._wind.update(airborne, s.v, self.world.air_velocity(self.name), s.R, self._R_est, self._est[1])
+        self._wind.update(self._armed(), s.v, self.world.air_velocity(self.name), s.R, self._R_est, self._est[1])
+
+    def _armed(self) -> bool:
+        """Armed, and so flying or about to: what the own-state report calls armed and what
+        switches the wind estimate's drag fusion on."""
+        return self.autopilot.mode not in (FlightMode.DISARMED, FlightMode.LANDED)
 
     def _yaw(self) -> float:
         return self._yaw_est
@@ -71,7 +75,7 @@ class SimVehicle(Vehicle):
     def state(self) -> VehicleState:
         p, v, q, omega = self._est
         return to_vehicle_state(self.world.t, p, v, q, omega,
-                                armed=self.autopilot.mode not in (FlightMode.DISARMED, FlightMode.LANDED))
+                                armed=self._armed())
 
     def mode(self) -> FlightMode:
         return self.autopilot.mode
