@@ -145,3 +145,50 @@ def test_a_tracker_in_the_autopilots_descent_claims_the_right_of_way(make_scenar
 
     _fly(agent, veh, 4.0, before=before)
     assert agent.state == TrackerState.LAND and veh.landed_called and agent.right_of_way
+
+
+class GrabbedBallCamera:
+    """From a tracker at (0, 0, 6) facing +x: the ball 3 m below, 0.5 m to the right, flying +x
+    at 1.5 m/s on its drone until ``grab_t``; then in the grabber's basket, carried off sideways
+    (-y) and down as the grabber brakes and sinks."""
+
+    def __init__(self, name, grab_t):
+        self.name, self.grab_t, self.next_t = name, grab_t, 0.0
+
+    def ball(self, t):
+        on_drone = np.array([5.0 + 1.5 * min(t, self.grab_t), -0.5, 3.0])
+        after = max(0.0, t - self.grab_t)
+        return on_drone + after * np.array([0.0, -1.5, -0.8])
+
+    def observe(self, t):
+        if t + 1e-9 < self.next_t:
+            return None
+        self.next_t += 1 / 30
+        x, y, z = self.ball(t) - np.array([0.0, 0.0, 6.0])
+        d = 2 * K.fy * math.tan(math.asin(0.09 / math.sqrt(x * x + y * y + z * z)))
+        det = BallDetection(t, K.cx - K.fx * y / x, K.cy - K.fy * z / x, d, 1.0, False, np.eye(2) * 0.25, 0.3)
+        return CameraObservation(t, self.name, (det,), K, R_BC_FORWARD, np.array([0.0, 0.0, 6.0]),
+                                 R_WB=np.eye(3), p_WB=np.array([0.0, 0.0, 6.0]))
+
+
+def test_before_landing_the_tracker_steps_off_the_targets_track_not_the_grabbers(make_scenario):
+    """The tracker stands 0.5 m beside the line the target drone flies (+x): it must step off
+    that line sideways before its descent crosses the drone's height.  By the time the grab is
+    reported the ball it sees is in the grabber's basket, carried off across that line: taken
+    from the latest estimate, the 'track' is the grabber's, 8 m from the tracker, and it landed
+    on the target's line (collaborative trial 179: the rod struck it)."""
+    grab_t, report_t = 2.5, 3.2
+    _, agent, veh, bus = _tracker(make_scenario, GrabbedBallCamera("cam", grab_t), position_m=(0.0, 0.0, 0.0))
+
+    def before(t):
+        if t == report_t:
+            bus.send(t, "grabber", GrabReport(t, "grabber", True, 1))
+
+    _fly(agent, veh, report_t + 1.0, before=before)
+    assert agent.state == TrackerState.LAND
+    assert not veh.landed_called
+    stepping = [c for c in veh.commands if c.t > report_t + 0.05]
+    assert stepping
+    # Level and away from the target's line (+y: it lies to the right), not along it.
+    for c in stepping:
+        assert c.v_B[1] > 0.5 and abs(c.v_B[0]) < 0.2 and c.v_B[2] == 0.0

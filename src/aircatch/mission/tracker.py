@@ -3,14 +3,16 @@ fixed rate, keep it in view from a stand-off, and land once the grabber reports 
 
 Before it lands the tracker moves level until its way down is clear: no peer within the
 separation guard distance of its column, and the column off the target's track (the line of the
-ball's last estimate, along its velocity), for the target drone flies on with its rod through the
-heights the descent crosses.  The descent is the autopilot's, which no guard filters.
+ball's estimate along its velocity, as it was before the grab), for the target drone flies on with
+its rod through the heights the descent crosses.  The descent is the autopilot's, which no guard
+filters.
 """
 
 from __future__ import annotations
 
 import enum
 import math
+from collections import deque
 
 import numpy as np
 
@@ -24,6 +26,14 @@ from aircatch.vehicle.interface import FlightMode
 # Climb rate per metre below the floor over the target drone (1/s): the autopilot's own altitude
 # gain (ArduCopter PSC_POSZ_P), so the floor is approached and held as a position target would be.
 _FLOOR_GAIN_PER_S = 1.0
+
+
+# The target's track is taken from the ball's estimate this long (s) before the grab is reported:
+# the report comes grab_confirm_s (0.3 s) after the ball is pulled off, and the ball world filter's
+# velocity takes about a second to follow the ball from its drone into the grabber's basket.
+# Taken at the report, it was the grabber's egress (collaborative trial 179: the tracker stepped
+# off a line 135 deg from the target's, landed on that, and the rod struck it).
+_GRAB_LOOKBACK_S = 1.5
 
 
 # Turn on the spot when the search starts (deg/s): the ball stays over a second inside the
@@ -68,8 +78,10 @@ class TrackerAgent(Agent):
         self._seen_t = -math.inf
         self.grab_reported = False
         self._landing = False
-        # The target's position and velocity (m, m/s, world) when last seen, kept at the grab.
+        # The target's position and velocity (m, m/s, world) before the grab, kept at its report ...
         self._target_track: tuple[np.ndarray, np.ndarray] | None = None
+        # ... from the ball's estimates at its sightings (t, p, v) over the look-back.
+        self._track_history: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self.first_seen_t: float | None = None
 
     @property
@@ -95,15 +107,31 @@ class TrackerAgent(Agent):
             self._seen_t = t
             if self.first_seen_t is None:
                 self.first_seen_t = t
+        self._record_track(t)
         if self.grab_reported and self.state in (TrackerState.SEARCH, TrackerState.TRACK):
-            w = self.perception.world
-            if w.initialised:
-                # Where the ball was last seen, still under its drone: the track the drone flies on.
-                p, v, _ = w.estimate(w.last_update_t)
-                self._target_track = (p, v)
+            self._target_track = self._track_before(t - _GRAB_LOOKBACK_S)
             self.set_state(t, TrackerState.LAND, "grab reported")
         getattr(self, f"_{self.state.name.lower()}")(t, st, view)
         self._report(t)
+
+    def _record_track(self, t: float) -> None:
+        w = self.perception.world
+        if not w.initialised or (self._track_history and self._track_history[-1][0] >= w.last_update_t):
+            return
+        p, v, _ = w.estimate(w.last_update_t)
+        self._track_history.append((w.last_update_t, p, v))
+        while len(self._track_history) > 1 and self._track_history[1][0] <= t - 2 * _GRAB_LOOKBACK_S:
+            self._track_history.popleft()
+
+    def _track_before(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """The ball's estimate (position, velocity) at its last sighting at or before ``t``, still
+        under its drone: the track the drone flies on; the oldest kept if none is that old."""
+        h = self._track_history
+        if not h:
+            return None
+        before = [e for e in h if e[0] <= t]
+        _, p, v = before[-1] if before else h[0]
+        return p, v
 
     def _report(self, t: float) -> None:
         w = self.perception.world
