@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from aircatch.geometry.pinhole import intrinsics_from_fovy, sphere_image_circle
-from aircatch.messages import BallDetection, CameraObservation
+from aircatch.messages import BallDetection, BallReport, CameraObservation
 from aircatch.perception.ball_perception import BallPerception
 from aircatch.perception.hanging import HangingCheck, HangingParams, Sighting, same_fixed_object
 
@@ -107,3 +107,47 @@ def test_perception_drops_a_red_ball_with_no_drone_and_keeps_the_ball_under_the_
     assert per.refuted == 1 and view.seen
     assert np.linalg.norm(view.estimate.p_W - ball) < 0.1
     assert np.linalg.norm(per.world.estimate(t)[0] - ball) < 0.1
+
+
+def _report(t, p_W, seq):
+    return BallReport(t, "tracker", np.asarray(p_W, float), np.zeros(3), np.eye(3) * 0.05 ** 2, seq)
+
+
+def _fly_with_reports(per, seen_p, report_p, frames, t0=0.0, seq0=0):
+    """Frames at 30 Hz of a red ball at ``seen_p`` (no drone check possible: its drone out of the
+    frame) and a peer's report of the ball at ``report_p`` every sixth frame (5 Hz)."""
+    view, seq = None, seq0
+    for k in range(frames):
+        t = t0 + k * DT
+        if k % 6 == 0:
+            seq += 1
+            per.ingest_report(_report(t, report_p, seq), t, 3.0)
+        view = per.ingest(_obs(t, [_det(t, seen_p)], checked=False))
+    return view, t, seq
+
+
+def test_a_red_ball_the_peers_place_elsewhere_is_refuted_and_the_world_filter_keeps_theirs():
+    """Close in, a decoy's drone would be above the frame and the hanging check is blind; the
+    tracker's reports put the ball 3.4 m away.  The grabber's own track of the decoy is kept out
+    of the world filter and refuted after the hanging check's patience; the filter holds the
+    reported ball all along."""
+    per = BallPerception(BALL_D)
+    decoy, ball = np.array([8.0, 0.0, 3.5]), np.array([9.0, 3.0, 5.5])
+    view, t, seq = _fly_with_reports(per, decoy, ball, int(0.8 / DT))
+    assert view.seen and per.refuted == 0
+    assert np.linalg.norm(per.world.estimate(t)[0] - ball) < 0.1
+    view, t, _ = _fly_with_reports(per, decoy, ball, int(0.6 / DT), t + DT, seq)
+    assert per.refuted == 1 and not view.seen
+    assert np.linalg.norm(per.world.estimate(t)[0] - ball) < 0.1
+
+
+def test_the_ball_a_peer_places_a_metre_off_is_ours_and_is_fused():
+    """Two UAVs' own position errors put the same ball up to a couple of metres apart: that is
+    no dispute, and our own sightings pull the filter (ours at 30 Hz, the peer's at 5 Hz)."""
+    per = BallPerception(BALL_D)
+    ball = np.array([9.0, 3.0, 5.5])
+    reported = ball + np.array([1.2, -0.8, 0.6])
+    view, t, _ = _fly_with_reports(per, ball, reported, int(3.0 / DT))
+    assert view.seen and per.refuted == 0
+    p = per.world.estimate(t)[0]
+    assert np.linalg.norm(p - ball) < np.linalg.norm(p - reported)

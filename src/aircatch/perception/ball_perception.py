@@ -1,5 +1,17 @@
 """One UAV's ball perception: a Kalman track per camera, the range-and-bearing estimate of each
-track, and the world-frame filter that also takes the other UAVs' reports."""
+track, and the world-frame filter that also takes the other UAVs' reports.
+
+A track is refuted as a decoy by either of two checks: its drone is missing where it would be
+seen (perception/hanging.py), or another UAV's fresh report puts the ball elsewhere, outside a
+gate for the two UAVs' own position errors, for as long.  The second catches what the first
+cannot: a red ball on a pole a few metres off, its "drone" above the top of the frame of a
+grabber close to it, which our grabber tracked, lined up on and ran its ring into
+(collaborative_decoys trials 3, 16, 19 and 58: lost from view after touching the pole).  The
+peer's report is the one to trust there: a tracker holds the ball at a stand-off from which its
+drone is in view, so its own hanging check works.  Until then the disputed sightings are kept
+out of the world filter, which would otherwise restart on them (three refused in a row, a tenth
+of a second at 30 Hz) and refuse the peer.
+"""
 
 from __future__ import annotations
 
@@ -11,7 +23,8 @@ from aircatch.messages import (BallDetection, BallEstimate, BallReport, BallTrac
                                TrackState)
 from aircatch.errors import InvalidStateError
 from aircatch.geometry.rotations import level_rotation
-from aircatch.perception.ball_world_filter import BallWorldFilter
+from aircatch.perception.ball_world_filter import BallWorldFilter, same_ball
+from aircatch.perception.kalman import chi2_ppf_3
 from aircatch.perception.hanging import HangingCheck, HangingParams, Sighting, rough_position, same_fixed_object
 from aircatch.perception.range import estimate_from_track, rotated_image_circle
 from aircatch.perception.tracker import BallTracker, BallTrackerParams, CameraTurn
@@ -19,6 +32,16 @@ from aircatch.perception.tracker import BallTracker, BallTrackerParams, CameraTu
 
 # Camera pose and timing errors that the range-and-bearing covariance leaves out (m^2).
 _POSE_NOISE = np.eye(3) * 0.02 ** 2
+# A peer's report this old (s) or older refutes nothing: a tracker reports at 2-5 Hz while it
+# sees the ball, and carried forward on its velocity for longer the report's place is a guess.
+_PEER_REPORT_FRESH_S = 1.0
+# Two UAVs place the same ball apart by the difference of their own position errors, which the
+# world filter's covariances leave out: two EKFs on standalone GNSS (the gnss preset's 0.5 m per
+# axis each, correlated over a minute) differ by 0.7 m per axis, 1-sigma.  Outside the 0.999 gate
+# of that (some 2.9 m) one trial in a thousand would dispute the ball itself for good; the
+# scenes' decoys stand 3-8 m from the target's path and 2 m or more below its ball.
+_PEER_FRAME_SIGMA_M = 0.7
+_PEER_GATE = chi2_ppf_3(0.999)
 
 
 @dataclass(frozen=True)
@@ -76,6 +99,10 @@ class BallPerception:
         self._hanging: dict[str, HangingCheck] = {}
         self.decoys: list[Sighting] = []
         self.refuted = 0
+        # The latest report accepted from another UAV, and per camera the track a fresh one
+        # disputes with the time the dispute began.
+        self._peer_report: BallReport | None = None
+        self._disputed: dict[str, tuple[int, float]] = {}
 
     def ingest(self, obs: CameraObservation) -> CameraView:
         tracker = self._trackers.get(obs.camera)
@@ -107,7 +134,11 @@ class BallPerception:
             if est is not None and track.state == TrackState.CONFIRMED:
                 if self._refuted(obs, track, est, drone, R_VC):
                     track = est = None
+                elif self._disputed_by_peer(obs.t, est):
+                    if self._refuted_by_peer(obs, track, est):
+                        track = est = None
                 else:
+                    self._disputed.pop(obs.camera, None)
                     self.world.update(obs.t, est.p_W, est.cov_W + _POSE_NOISE)
         view = CameraView(obs, track, est, drone, R_WV)
         self._views[obs.camera] = view
@@ -129,12 +160,41 @@ class BallPerception:
         found = drone is not None and drone.state == TrackState.CONFIRMED
         if not check.update(obs.t, track.track_id, obs.intrinsics, est.p_C, R_VC, found, obs.drone_checked):
             return False
+        self._remember_decoy(obs, est)
+        check.reset()
+        self.world = BallWorldFilter()
+        return True
+
+    def _remember_decoy(self, obs: CameraObservation, est: BallEstimate) -> None:
+        """Remember a refuted track's object as a decoy and start the camera's tracker afresh."""
         self.decoys = (self.decoys + [Sighting(np.array(obs.p_W, float), np.array(est.p_W, float))]
                        )[-self.hanging_params.max_decoys:]
         self.refuted += 1
         self._trackers[obs.camera] = BallTracker(self.tracker_params)
-        check.reset()
-        self.world = BallWorldFilter()
+
+    def _disputed_by_peer(self, t: float, est: BallEstimate) -> bool:
+        """Whether a fresh report of another UAV's, carried forward to t on its velocity, puts
+        the ball outside the world filter's gate around this estimate."""
+        r = self._peer_report
+        if r is None or abs(t - r.t) >= _PEER_REPORT_FRESH_S:
+            return False
+        return not same_ball(r.p_W + r.v_W * (t - r.t), r.cov_p, est.p_W, est.cov_W + _POSE_NOISE,
+                             _PEER_FRAME_SIGMA_M, _PEER_GATE)
+
+    def _refuted_by_peer(self, obs: CameraObservation, track: BallTrack, est: BallEstimate) -> bool:
+        """A track disputed by the peers' reports for the hanging check's patience is a decoy;
+        the world filter, kept from its sightings, holds the peers' ball and stays."""
+        tid, since = self._disputed.get(obs.camera, (None, obs.t))
+        if tid != track.track_id:
+            since = obs.t
+        self._disputed[obs.camera] = (track.track_id, since)
+        if obs.t - since < self.hanging_params.refute_after_s:
+            return False
+        del self._disputed[obs.camera]
+        self._remember_decoy(obs, est)
+        check = self._hanging.get(obs.camera)
+        if check is not None:
+            check.reset()
         return True
 
     def ingest_report(self, report: BallReport, now: float, stale_s: float) -> bool:
@@ -143,6 +203,8 @@ class BallPerception:
             self.reports_rejected += 1
             return False
         self._last_seq[report.sender] = report.seq
+        if self._peer_report is None or report.t >= self._peer_report.t:
+            self._peer_report = report
         self.world.update(report.t, report.p_W, report.cov_p, report.v_W, None)
         self.reports_used += 1
         return True

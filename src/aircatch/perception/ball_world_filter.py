@@ -25,6 +25,16 @@ GATE_FLOOR_M = 0.5
 # This many refused measurements in a row restart the filter at the last of them: it is the
 # filter that is wrong then (started on a false sighting, or the ball has jumped: knocked off).
 RESTART_AFTER = 3
+_GATE = chi2_ppf_3(GATE_PROB)
+
+
+def same_ball(p_a: np.ndarray, cov_a: np.ndarray, p_b: np.ndarray, cov_b: np.ndarray,
+              floor_m: float = GATE_FLOOR_M, gate: float = _GATE) -> bool:
+    """Whether two estimates of the ball's position (m, world, with their covariances) can be of
+    the same ball: y' S^-1 y <= gate, y = p_a - p_b, S = cov_a + cov_b + floor_m^2 I."""
+    y = np.asarray(p_a, float) - np.asarray(p_b, float)
+    S = np.asarray(cov_a, float) + np.asarray(cov_b, float) + np.eye(3) * floor_m ** 2
+    return float(y @ np.linalg.solve(S, y)) <= gate
 
 
 class BallWorldFilter:
@@ -42,7 +52,6 @@ class BallWorldFilter:
         self.kf: KalmanFilter | None = None
         self.t: float | None = None
         self.last_update_t: float | None = None
-        self._gate = chi2_ppf_3(GATE_PROB)
         self._refused_in_a_row = 0
         # Measurements refused by the innovation gate, all told.
         self.refused = 0
@@ -113,10 +122,9 @@ class BallWorldFilter:
 
     def _fits(self, t: float, p_W: np.ndarray, cov_p: np.ndarray) -> bool:
         """Whether a position measured at t lies inside the innovation gate of the estimate
-        predicted to then: y' S^-1 y <= gate, y = p - p_pred, S = P_pp + R + floor^2 I."""
+        predicted to then."""
         p, _, cov = self.estimate(t)
-        y = np.asarray(p_W, float) - p
-        return float(y @ np.linalg.solve(cov + cov_p + np.eye(3) * GATE_FLOOR_M ** 2, y)) <= self._gate
+        return same_ball(p, cov, p_W, cov_p)
 
     def estimate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(p_W, v_W, cov_p) predicted to time t, without changing the filter."""
