@@ -77,6 +77,24 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _ray_backend(args: argparse.Namespace):
+    """The Ray backend the command line asks for, or None for the local process pool."""
+    from aircatch.experiments.trial_pool import RayBackend
+
+    if args.backend != "ray":
+        if args.address is not None:
+            raise AircatchError("--address names a Ray cluster: give --backend ray with it")
+        return None
+    return RayBackend(args.address)
+
+
+def _add_backend_args(s: argparse.ArgumentParser) -> None:
+    s.add_argument("--backend", choices=["process", "ray"], default="process",
+                   help="local worker processes (default) or a Ray cluster (pip install 'aircatch[cluster]')")
+    s.add_argument("--address", default=None,
+                   help="with --backend ray: a running cluster's address (default: start a local one of --workers CPUs)")
+
+
 def _cmd_campaign(args: argparse.Namespace) -> int:
     from aircatch.config import load_scenario
     from aircatch.experiments.campaign import run_campaign, save_campaign
@@ -85,7 +103,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
 
     sc = load_scenario(args.scenario)
     summary = run_campaign(sc, args.trials, workers=args.workers, camera=CameraMode(args.camera),
-                           first_seed=args.first_seed, progress=not args.json)
+                           first_seed=args.first_seed, progress=not args.json, ray=_ray_backend(args))
     out = Path(args.out) if args.out else run_folder(f"campaign-{sc.name}-{args.camera}-{args.trials}")
     save_campaign(summary, out)
     if args.json:
@@ -104,10 +122,13 @@ def _cmd_sensitivity(args: argparse.Namespace) -> int:
     from aircatch.config import load_scenario
     from aircatch.experiments.run_outputs import run_folder
     from aircatch.experiments.sensitivity import sensitivity
+    from aircatch.experiments.trial_pool import ray_session
 
     sc = load_scenario(args.scenario)
     out = Path(args.out) if args.out else run_folder(f"sensitivity-{sc.name}-{args.trials}")
-    res = sensitivity(sc, args.trials, args.workers, out, tuple(args.row) if args.row else None)
+    ray = _ray_backend(args)
+    with ray_session(ray, args.workers):
+        res = sensitivity(sc, args.trials, args.workers, out, tuple(args.row) if args.row else None, ray=ray)
     print(res.markdown())
     print(f"table written to {out}/sensitivity.md")
     return 0
@@ -123,7 +144,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     params = [parse_param(p) for p in args.param or []]
     out = Path(args.out) if args.out else run_folder(f"sweep-{sc.name}")
     res = run_sweep(sc, params, args.trials, out, workers=args.workers, draws=args.draws,
-                    draw_seed=args.draw_seed, camera=CameraMode(args.camera), progress=True)
+                    draw_seed=args.draw_seed, camera=CameraMode(args.camera), progress=True,
+                    ray=_ray_backend(args))
     print(res.table())
     total = len(res.points) * args.trials
     print(f"\n{len(res.rows)} of {total} trials done ({res.wall_s:.0f} s this time); table in {out}/sweep.parquet")
@@ -529,6 +551,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--first-seed", type=int, default=0)
     s.add_argument("--out", default=None)
     s.add_argument("--json", action="store_true")
+    _add_backend_args(s)
     s.set_defaults(func=_cmd_campaign)
 
     s = sub.add_parser("sensitivity", help="success against velocity error, attitude error, camera latency, wind")
@@ -539,6 +562,7 @@ def build_parser() -> argparse.ArgumentParser:
                    choices=["velocity error", "attitude error", "camera latency", "mean wind"],
                    help="sweep only this condition (repeatable; default all four)")
     s.add_argument("--out", default=None)
+    _add_backend_args(s)
     s.set_defaults(func=_cmd_sensitivity)
 
     s = sub.add_parser("sweep", help="campaigns over a grid or random draws of scenario fields; a Parquet table")
@@ -551,6 +575,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--workers", type=int, default=1)
     s.add_argument("--camera", choices=["render", "model"], default="model")
     s.add_argument("--out", default=None, help="folder; an interrupted sweep's folder resumes it")
+    _add_backend_args(s)
     s.set_defaults(func=_cmd_sweep)
 
     s = sub.add_parser("reproduce", help="the paper's three experiments as campaigns, with a report")

@@ -1,4 +1,4 @@
-"""`aircatch campaign`: N seeded missions in parallel processes, summarised as a table."""
+"""`aircatch campaign`: N seeded missions in parallel processes (or on Ray), summarised as a table."""
 
 from __future__ import annotations
 
@@ -7,7 +7,6 @@ import math
 import os
 import sys
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -16,6 +15,7 @@ import numpy as np
 from aircatch.config.models import Scenario
 from aircatch.experiments.mission_run import CameraMode, run_mission
 from aircatch.experiments.referee import Cause
+from aircatch.experiments.trial_pool import RayBackend, run_trials
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
@@ -82,8 +82,8 @@ def _one(args: tuple[Scenario, int, str]) -> dict:
 
 
 def run_campaign(scenario: Scenario, trials: int, workers: int = 1, camera: CameraMode = CameraMode.MODEL,
-                 first_seed: int = 0, progress: bool = False) -> CampaignSummary:
-    """Fly ``trials`` missions with seeds first_seed.. in ``workers`` processes."""
+                 first_seed: int = 0, progress: bool = False, ray: RayBackend | None = None) -> CampaignSummary:
+    """Fly ``trials`` missions with seeds first_seed.. in ``workers`` processes (or on Ray)."""
     import time
 
     from tqdm import tqdm
@@ -93,16 +93,14 @@ def run_campaign(scenario: Scenario, trials: int, workers: int = 1, camera: Came
     bar = tqdm(total=trials, unit="run", desc=f"{scenario.name} ({camera.value})", leave=False,
                disable=not (progress and sys.stderr.isatty()))
     runs: list[dict] = []
-    if workers <= 1:
-        for j in jobs:
-            runs.append(_one(j))
-            bar.update(1)
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as ex:
-            for d in ex.map(_one, jobs):
-                runs.append(d)
-                bar.update(1)
+
+    def record(d: dict) -> None:
+        runs.append(d)
+        bar.update(1)
+
+    run_trials(_one, jobs, workers, record, ray)
     bar.close()
+    runs.sort(key=lambda r: r["seed"])
     return summarise(scenario.name, camera.value, runs, time.perf_counter() - t0)
 
 

@@ -16,6 +16,7 @@ from typing import Callable
 from aircatch.config.loader import with_changes
 from aircatch.config.models import Scenario
 from aircatch.experiments.campaign import CampaignSummary, run_campaign, save_campaign
+from aircatch.experiments.trial_pool import RayBackend
 from aircatch.experiments.mission_run import CameraMode
 
 
@@ -87,15 +88,17 @@ ROWS_BY_NAME = {r.name: r for r in ROWS}
 
 
 def sensitivity(scenario: Scenario, trials: int, workers: int = 1, out: Path | None = None,
-                rows: tuple[str, ...] | None = None, progress: bool = True) -> Sensitivity:
-    """Fly ``trials`` seeds per value of each row (all rows unless ``rows`` names some)."""
+                rows: tuple[str, ...] | None = None, progress: bool = True,
+                ray: RayBackend | None = None) -> Sensitivity:
+    """Fly ``trials`` seeds per value of each row (all rows unless ``rows`` names some), in
+    ``workers`` processes or on Ray."""
     chosen = [ROWS_BY_NAME[n] for n in rows] if rows else list(ROWS)
     cells: dict[str, list[tuple[float, CampaignSummary]]] = {}
     for row in chosen:
         cells[row.name] = []
         for v in row.values:
             sc = row.apply(scenario, v)
-            c = run_campaign(sc, trials, workers, CameraMode.MODEL, progress=progress)
+            c = run_campaign(sc, trials, workers, CameraMode.MODEL, progress=progress, ray=ray)
             cells[row.name].append((v, c))
             if out is not None:
                 save_campaign(c, out / f"{row.name.replace(' ', '_')}-{v:g}")

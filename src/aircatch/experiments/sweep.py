@@ -20,7 +20,6 @@ import json
 import math
 import sys
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,6 +32,7 @@ from aircatch.config.randomize import draw_trial
 from aircatch.errors import ScenarioError
 from aircatch.experiments.campaign import wilson_interval
 from aircatch.experiments.mission_run import CameraMode, run_mission
+from aircatch.experiments.trial_pool import RayBackend, run_trials
 
 JOURNAL = "trials.jsonl"
 SPEC = "sweep.json"
@@ -221,8 +221,9 @@ def write_table(out: Path, pts: list[dict[str, object]], rows: list[dict]) -> Pa
 
 def run_sweep(scenario: Scenario, params: list[Param], trials: int, out: Path, workers: int = 1,
               draws: int | None = None, draw_seed: int = 0, camera: CameraMode = CameraMode.MODEL,
-              progress: bool = False) -> SweepResult:
-    """Fly ``trials`` seeded missions at every point, resuming from ``out``'s journal."""
+              progress: bool = False, ray: RayBackend | None = None) -> SweepResult:
+    """Fly ``trials`` seeded missions at every point (in ``workers`` processes or on Ray),
+    resuming from ``out``'s journal."""
     from tqdm import tqdm
 
     if trials < 1:
@@ -257,27 +258,7 @@ def run_sweep(scenario: Scenario, params: list[Param], trials: int, out: Path, w
             bar.update(1)
 
         try:
-            if workers <= 1:
-                for j in jobs:
-                    record(_trial(j))
-            else:
-                with ProcessPoolExecutor(max_workers=workers) as ex:
-                    pending = set()
-                    queue = iter(jobs)
-                    # A bounded queue: on Ctrl-C only the trials in flight are lost.
-                    for j in itertools.islice(queue, 2 * workers):
-                        pending.add(ex.submit(_trial, j))
-                    try:
-                        while pending:
-                            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                            for f in finished:
-                                record(f.result())
-                                nxt = next(queue, None)
-                                if nxt is not None:
-                                    pending.add(ex.submit(_trial, nxt))
-                    except KeyboardInterrupt:
-                        ex.shutdown(wait=False, cancel_futures=True)
-                        raise
+            run_trials(_trial, jobs, workers, record, ray)
         except KeyboardInterrupt:
             interrupted = True
     bar.close()
