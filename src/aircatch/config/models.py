@@ -657,14 +657,11 @@ class GrabberMissionConfig(StrictModel):
     # Gain of the correction across the basket's axis in the terminal phase (1/s).
     align_gain: Pos = 1.5
     # Before the run-in, the ring is held this far (m) behind the ball along its axis until it
-    # is lined up within the tolerance (m) for the settle time (s).  The correction across the
-    # line goes on through the run-in (align_gain over its 2 s takes an offset down to a tenth),
-    # so the tolerance need not be the 7 cm between ball and rim: at 6 cm a ball crossing the
-    # line of sight, swinging a decimetre either side, held the run-in back for tens of seconds
-    # (collaborative trials 0-29: of 672 s spent lining up, 175 s with the ball steady and coming
-    # waited on the offset alone; trials 0-99: 91 caught at 6 cm, 95 at 10 cm).
+    # is lined up within the tolerance (m) for the settle time (s).  A looser tolerance starts
+    # sooner and misses more: at 10 cm, collaborative trials 0-99 caught 95 against 91 (fewer
+    # time-outs) but moving 187 of 200 against 194 (11 misses in the terminal phase against 3).
     align_range_m: Pos = 2.5
-    align_tolerance_m: Pos = 0.1
+    align_tolerance_m: Pos = 0.06
     align_settle_s: Pos = 0.5
     # Closer than this (m) while lining up, the ball is coming in before the ring is on its
     # line (a target turning round at its line's end outruns the stand-off's range loop): the
