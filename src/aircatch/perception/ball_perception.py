@@ -161,16 +161,19 @@ class BallPerception:
         if not check.update(obs.t, track.track_id, obs.intrinsics, est.p_C, R_VC, found, obs.drone_checked):
             return False
         self._remember_decoy(obs, est)
-        check.reset()
         self.world = BallWorldFilter()
         return True
 
     def _remember_decoy(self, obs: CameraObservation, est: BallEstimate) -> None:
-        """Remember a refuted track's object as a decoy and start the camera's tracker afresh."""
+        """Remember a refuted track's object as a decoy and start the camera's tracker and its
+        hanging check afresh."""
         self.decoys = (self.decoys + [Sighting(np.array(obs.p_W, float), np.array(est.p_W, float))]
                        )[-self.hanging_params.max_decoys:]
         self.refuted += 1
         self._trackers[obs.camera] = BallTracker(self.tracker_params)
+        check = self._hanging.get(obs.camera)
+        if check is not None:
+            check.reset()
 
     def _disputed_by_peer(self, t: float, est: BallEstimate) -> bool:
         """Whether a fresh report of another UAV's, carried forward to t on its velocity, puts
@@ -192,9 +195,6 @@ class BallPerception:
             return False
         del self._disputed[obs.camera]
         self._remember_decoy(obs, est)
-        check = self._hanging.get(obs.camera)
-        if check is not None:
-            check.reset()
         return True
 
     def ingest_report(self, report: BallReport, now: float, stale_s: float) -> bool:
