@@ -23,7 +23,7 @@ from aircatch.messages import (BallDetection, BallEstimate, BallReport, BallTrac
                                TrackState)
 from aircatch.errors import InvalidStateError
 from aircatch.geometry.rotations import level_rotation
-from aircatch.perception.ball_world_filter import BallWorldFilter, same_ball
+from aircatch.perception.ball_world_filter import OWN_FRAME, BallWorldFilter, same_ball
 from aircatch.perception.kalman import chi2_ppf_3
 from aircatch.perception.hanging import HangingCheck, HangingParams, Sighting, rough_position, same_fixed_object
 from aircatch.perception.range import estimate_from_track, rotated_image_circle
@@ -42,6 +42,11 @@ _PEER_REPORT_FRESH_S = 1.0
 # scenes' decoys stand 3-8 m from the target's path and 2 m or more below its ball.
 _PEER_FRAME_SIGMA_M = 0.7
 _PEER_GATE = chi2_ppf_3(0.999)
+# While this UAV has seen the ball itself within this time (s), the others' reports, placed in
+# their own position frames, are not fused (ball_world_filter.py): each would move the estimate
+# into their frame and the next sighting back.  Past it (the ball lost for longer than the
+# camera model's bursts of misses), they carry the estimate.
+_OWN_SIGHTING_FRESH_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -198,14 +203,18 @@ class BallPerception:
         return True
 
     def ingest_report(self, report: BallReport, now: float, stale_s: float) -> bool:
-        """Fuse another UAV's report unless it is stale or out of sequence (replayed)."""
+        """Take another UAV's report unless it is stale or out of sequence (replayed): it is the
+        peers' word for the dispute of a decoy, and fused into the world filter unless this UAV
+        has seen the ball itself within ``_OWN_SIGHTING_FRESH_S``."""
         if now - report.t > stale_s or report.seq <= self._last_seq.get(report.sender, -1):
             self.reports_rejected += 1
             return False
         self._last_seq[report.sender] = report.seq
         if self._peer_report is None or report.t >= self._peer_report.t:
             self._peer_report = report
-        self.world.update(report.t, report.p_W, report.cov_p, report.v_W, None)
+        w = self.world
+        if not (w.frame == OWN_FRAME and w.age(now) < _OWN_SIGHTING_FRESH_S):
+            w.update(report.t, report.p_W, report.cov_p, report.v_W, None, frame=report.sender)
         self.reports_used += 1
         return True
 

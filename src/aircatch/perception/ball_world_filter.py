@@ -1,7 +1,16 @@
 """Constant-velocity Kalman filter of the ball in the world frame, fed by a UAV's own range-and-
 bearing estimates and by the other UAVs' reports.  :mod:`aircatch.perception.kalman` does the
 algebra; the process noise is a white-acceleration model whose strength covers the target
-drone's manoeuvres and the ball's swing."""
+drone's manoeuvres and the ball's swing.
+
+Each UAV places the ball from its own position estimate, so two UAVs' measurements of it lie in
+frames offset by their EKFs' position errors (decimetres to a metre with GNSS) that no number of
+measurements averages out.  A measurement from another frame than the last one's re-anchors the
+position instead of being filtered as motion: fused as a measurement, a metre's step between
+frames within a tenth of a second becomes metres per second of velocity, which the prediction
+carries on (``collaborative_windy`` trial 110: the grabber's first sighting of the ball, 1.1 m
+from the tracker's reports in the grabber's frame, gave 6 m/s upwards, and the grabber, steering on
+it, climbed into the ball).  The velocity, which the frame offset does not change, is kept."""
 
 from __future__ import annotations
 
@@ -13,6 +22,8 @@ from aircatch.errors import InvalidStateError
 from aircatch.perception.kalman import KalmanFilter, chi2_ppf_3
 
 
+# The frame of a UAV's own measurements (the others' are named by the UAV).
+OWN_FRAME = "own"
 # Chi-square probability (3 dof) of the innovation gate on a position: one in ten thousand good
 # measurements is refused, where a wrong one (a false detection taken by a coasting track, a
 # report of another red thing) tens of metres off would otherwise drag the estimate there.
@@ -52,6 +63,8 @@ class BallWorldFilter:
         self.kf: KalmanFilter | None = None
         self.t: float | None = None
         self.last_update_t: float | None = None
+        # The frame of the measurements the estimate holds: OWN_FRAME or another UAV's name.
+        self.frame: str | None = None
         self._refused_in_a_row = 0
         # Measurements refused by the innovation gate, all told.
         self.refused = 0
@@ -78,14 +91,15 @@ class BallWorldFilter:
         self.t = t
 
     def update(self, t: float, p_W: np.ndarray, cov_p: np.ndarray, v_W: np.ndarray | None = None,
-               cov_v: np.ndarray | None = None) -> None:
-        """Fuse a position (and optionally velocity) measurement valid at time t.  A measurement
-        older than the filter's time is carried forward with its velocity, its covariance grown
-        by the motion it may have had since."""
+               cov_v: np.ndarray | None = None, frame: str = OWN_FRAME) -> None:
+        """Fuse a position (and optionally velocity) measurement valid at time t, placed in the
+        position frame of ``frame`` (this UAV's own, or the reporting UAV's name).  A
+        measurement older than the filter's time is carried forward with its velocity, its
+        covariance grown by the motion it may have had since."""
         if not (np.all(np.isfinite(p_W)) and np.all(np.isfinite(cov_p))):
             raise InvalidStateError("ball measurement holds a non-finite value")
         if self.kf is None:
-            self._start(t, p_W, cov_p, v_W, cov_v)
+            self._start(t, p_W, cov_p, v_W, cov_v, frame)
             return
         if t < self.t:
             age = self.t - t
@@ -99,10 +113,12 @@ class BallWorldFilter:
             self._refused_in_a_row += 1
             self.refused += 1
             if self._refused_in_a_row >= RESTART_AFTER:
-                self._start(t, p_W, cov_p, v_W, cov_v)
+                self._start(t, p_W, cov_p, v_W, cov_v, frame)
             return
         self._refused_in_a_row = 0
-        if v_W is not None and cov_v is not None:
+        if frame != self.frame:
+            self._reanchor(p_W, cov_p, frame)
+        elif v_W is not None and cov_v is not None:
             H = np.eye(6)
             R = np.zeros((6, 6))
             R[:3, :3], R[3:, 3:] = cov_p, cov_v
@@ -112,12 +128,24 @@ class BallWorldFilter:
             self.kf.update(p_W, R=cov_p, H=np.hstack([np.eye(3), np.zeros((3, 3))]))
         self.last_update_t = t
 
+    def _reanchor(self, p_W: np.ndarray, cov_p: np.ndarray, frame: str) -> None:
+        """Move the position into ``frame`` at the measurement, keeping the velocity and its
+        covariance; the position's correlation with the velocity is of the old frame's
+        measurements and goes with them."""
+        kf = self.kf
+        kf.x[:3] = p_W
+        kf.P[:3, :3] = cov_p
+        kf.P[:3, 3:] = 0.0
+        kf.P[3:, :3] = 0.0
+        self.frame = frame
+
     def _start(self, t: float, p_W: np.ndarray, cov_p: np.ndarray, v_W: np.ndarray | None,
-               cov_v: np.ndarray | None) -> None:
+               cov_v: np.ndarray | None, frame: str) -> None:
         self.kf = KalmanFilter(np.concatenate([p_W, v_W if v_W is not None else np.zeros(3)]),
                                np.diag([*np.diag(cov_p), *([4.0] * 3 if cov_v is None else np.diag(cov_v))]),
                                np.hstack([np.eye(3), np.zeros((3, 3))]))
         self.t, self.last_update_t = t, t
+        self.frame = frame
         self._refused_in_a_row = 0
 
     def _fits(self, t: float, p_W: np.ndarray, cov_p: np.ndarray) -> bool:
