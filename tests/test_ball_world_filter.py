@@ -55,3 +55,23 @@ def test_a_sighting_far_from_the_estimate_is_refused_and_three_in_a_row_restart_
         f.update(2.1 + k / 30, np.array([-12.0, 9.0, 2.0]), np.eye(3) * 0.1 ** 2)
     assert f.refused == 4
     assert f.estimate(2.2)[0] == pytest.approx([-12.0, 9.0, 2.0], abs=0.05)
+
+
+def test_a_step_between_two_uavs_frames_moves_the_estimate_not_its_velocity():
+    """The tracker's reports and our own sightings of one ball lie 1.1 m apart, our two EKFs'
+    position errors (collaborative_windy trial 110).  Fused as a measurement, the step became
+    metres per second of velocity; as a change of frame it moves the position only."""
+    v = np.array([0.0, 1.5, 0.0])
+    f = BallWorldFilter()
+    for k in range(30):
+        t = k * 0.1
+        f.update(t, np.array([4.0, 0.0, 8.0]) + v * t, np.eye(3) * 0.15 ** 2, v, None, frame="tracker")
+    assert np.allclose(f.estimate(2.9)[1], v, atol=0.1)
+    offset = np.array([0.2, 0.6, 0.9])
+    for k in range(1, 4):
+        t = 2.9 + k / 30
+        f.update(t, np.array([4.0, 0.0, 8.0]) + v * t + offset, np.eye(3) * 0.04 ** 2)
+        p, vel, _ = f.estimate(t)
+        assert np.allclose(p, np.array([4.0, 0.0, 8.0]) + v * t + offset, atol=0.05)
+        assert np.allclose(vel, v, atol=0.15)
+    assert f.frame == "own"

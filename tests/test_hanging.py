@@ -151,3 +151,23 @@ def test_the_ball_a_peer_places_a_metre_off_is_ours_and_is_fused():
     assert view.seen and per.refuted == 0
     p = per.world.estimate(t)[0]
     assert np.linalg.norm(p - ball) < np.linalg.norm(p - reported)
+
+
+def test_a_peers_report_waits_while_we_see_the_ball_and_carries_the_estimate_once_we_do_not():
+    """Reports are of the peer's position frame: fused beside our own sightings, each one would
+    move the estimate a metre into that frame and the next sighting back."""
+    per = BallPerception(BALL_D)
+    ball = np.array([9.0, 3.0, 5.5])
+    reported = ball + np.array([0.6, -0.5, 0.7])
+    view, t, seq = _fly_with_reports(per, ball, reported, int(2.0 / DT))
+    assert view.seen and per.reports_used > 0
+    assert np.linalg.norm(per.world.estimate(t)[0] - ball) < 0.05
+    # The ball lost from our view: past the half second, the next report places it.
+    for k in range(1, int(1.0 / DT)):
+        t_k = t + k * DT
+        if k % 6 == 0:
+            seq += 1
+            per.ingest_report(_report(t_k, reported, seq), t_k, 3.0)
+        per.ingest(_obs(t_k, [], checked=False))
+    assert per.world.frame == "tracker"
+    assert np.linalg.norm(per.world.estimate(t_k)[0] - reported) < 0.05
