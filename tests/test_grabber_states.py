@@ -303,6 +303,27 @@ def test_a_ball_closing_inside_the_minimum_range_while_tracking_backs_the_grabbe
     assert agent.attempts == 0
 
 
+def test_a_ball_that_leaves_the_frame_closing_in_while_tracking_backs_the_grabber_off(make_scenario):
+    # Held at the stand-off, the ball comes in at 2 m/s and leaves the body camera's frame at
+    # 2.6 m (above it, as the grabber arrives from transit below it: collaborative_windy trial
+    # 110).  Unseen, it is no further: the world estimate of our own sightings carries it in,
+    # and the grabber backs off before the ball is within a metre (the old guard needed a
+    # sighting, and the grabber held station until the ball struck it).
+    def r(t):
+        return 3.5 - 2.0 * max(t - 3.0, 0.0)
+
+    agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: r(t) > 2.6, ee_visible=lambda t: False,
+                             r_body=r, wait=False)
+    # The scripted cameras sit at the origin: so does the vehicle here.
+    veh.p = np.zeros(3)
+    _run(agent, veh, 0.0, 4.5)
+    backoffs = [(t, s) for t, s in agent.log if s.startswith("backoff")]
+    assert backoffs, agent.log
+    t_back, why = backoffs[0]
+    assert "from the body camera while tracking" in why
+    assert 3.45 < t_back < 3.0 + (3.5 - 1.0) / 2.0
+
+
 def test_minimum_ranges_above_their_setpoints_are_rejected_by_name(make_scenario):
     with pytest.raises(ScenarioError, match="track_min_range_m"):
         _grabber(make_scenario, lambda t: False, lambda t: False, track_min_range_m=4.0)

@@ -27,6 +27,7 @@ from aircatch.guidance.target_switch import TargetSwitch, VisualTarget
 from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, PositionCommand, TrackState
 from aircatch.mission.agent import Agent, image_target
 from aircatch.mission.separation import landing_escape
+from aircatch.perception.ball_world_filter import OWN_FRAME
 from aircatch.sensors.camera_pose import EE_CAMERA_AHEAD_OF_BASE_M
 from aircatch.vehicle.interface import FlightMode
 
@@ -310,8 +311,9 @@ class GrabberAgent(Agent):
             return
         if body.drone_seen:
             self._seen_body_t = t
-        if body.seen and body.estimate.range_m < self.mc.track_min_range_m:
-            self._start_backoff(t, f"ball {body.estimate.range_m:.2f} m from the body camera while tracking")
+        near = self._range_while_tracking(t, st, body)
+        if near is not None and near < self.mc.track_min_range_m:
+            self._start_backoff(t, f"ball {near:.2f} m from the body camera while tracking")
             return
         # A ball missed for a frame or two is still the ball for the target switch: a coasting
         # track keeps it on the ball, or every missed detection within the ball's range would
@@ -365,6 +367,19 @@ class GrabberAgent(Agent):
         arm_ready = self._arm_out_since is not None and t - self._arm_out_since > self._arm_travel_s + 1.0
         if ee is not None and ee.seen and settled and on_path and arm_ready:
             self.set_state(t, GrabberState.ALIGN, "end-effector camera on the ball")
+
+    def _range_while_tracking(self, t, st, body) -> float | None:
+        """The ball's range from the body camera's sighting, or, while the camera has lost it,
+        from the world estimate where that is of our own sightings: a ball that leaves the
+        frame close in (above it, as the grabber arrives below it from transit, collaborative_windy
+        trial 110) is no further for being unseen, and the coasting track's size, which drifts,
+        would not say so.  A peer's report is of its frame, a metre off: no range then."""
+        if body.seen:
+            return body.estimate.range_m
+        w = self.perception.world
+        if w.frame != OWN_FRAME or self._fresh_estimate(t) is None:
+            return None
+        return float(np.linalg.norm(w.estimate(t)[0] - st.p_W))
 
     def _align(self, t, st, body, ee) -> None:
         if ee is None or ee.estimate is None or t - self._seen_ee_t > self.mc.lost_timeout_s:
