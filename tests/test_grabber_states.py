@@ -142,6 +142,30 @@ def test_waits_for_a_report_then_flies_to_it_and_tracks(make_scenario, in_air):
     assert agent.state == GrabberState.TRACK
 
 
+def test_a_transit_onto_a_ball_coming_its_way_brakes_on_the_guards_curve(make_scenario):
+    """Flying to the stand-off at 5 m/s with the ball coming the other way at 2 m/s, 9 m apart:
+    the position set-point would be met at 7 m/s of closing (collaborative trial 181).  The
+    command becomes a velocity that closes on the ball no faster than braking at the separation
+    guard's deceleration sheds before the minimum tracking range."""
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: False, ee_visible=lambda t: False)
+    ball, v_ball = np.array([9.0, 0.0, 6.0]), np.array([-2.0, 0.0, 0.0])
+    bus.send(1.0, "tracker", BallReport(1.0, "tracker", ball, v_ball, np.eye(3) * 0.01, 1))
+    moving = VehicleState(0.0, veh.p.copy(), np.array([5.0, 0.0, 0.0]), np.array([1.0, 0, 0, 0]), np.zeros(3))
+    veh.state = lambda: moving
+    _run(agent, veh, 1.0, 1.2)
+    assert agent.state == GrabberState.TRANSIT and veh.commands
+    d = float(np.linalg.norm(ball + v_ball * 0.2 - veh.p))
+    allowed = math.sqrt(agent.cfg.separation.braking_decel_mps2 * (d - agent.mc.track_min_range_m))
+    v = veh.commands[-1].v_B
+    assert v[0] - v_ball[0] <= allowed + 0.05
+    # Far from the ball, the same transit is a position set-point for the autopilot.
+    far = _grabber(make_scenario, body_visible=lambda t: False, ee_visible=lambda t: False)
+    far[2].send(1.0, "tracker", BallReport(1.0, "tracker", np.array([40.0, 0.0, 6.0]), v_ball, np.eye(3) * 0.01, 1))
+    far[1].state = lambda: moving
+    _run(far[0], far[1], 1.0, 1.2)
+    assert far[1].positions and not far[1].commands
+
+
 def test_a_ball_long_out_of_sight_is_looked_for_near_where_it_was_and_at_its_height(make_scenario):
     """The last estimate says the ball sinks and flies off at 3.5 m/s: flying after it for the
     whole transit memory sent a grabber tens of metres away and into the ground."""

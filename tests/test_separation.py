@@ -52,6 +52,20 @@ def test_inside_it_the_closing_part_goes_and_a_push_away_comes():
     assert out[2] == pytest.approx(push / math.sqrt(2))
 
 
+def test_without_the_push_a_thing_that_keeps_its_course_is_braked_short_of_and_not_climbed_away_from():
+    # The ball 3 m ahead and below, coming at 2 m/s: inside the guard distance all closing goes,
+    # its own included, and nothing else changes: no push away and up towards its rod and drone.
+    ball = _peer([3.0, 0.0, -0.5], v=(-2.0, 0.0, 0.0), right_of_way=True)
+    v = np.array([1.0, 0.5, 0.0])
+    out = guard_velocity(v, np.zeros(3), [ball], CFG, False, push=False)
+    n = -np.array([3.0, 0.0, -0.5]) / np.linalg.norm([3.0, 0.0, -0.5])
+    assert float(out @ n) == pytest.approx(float(ball.v_W @ n))
+    change = out - v
+    assert np.linalg.norm(change - (change @ n) * n) == pytest.approx(0.0, abs=1e-12)
+    # With the push, the same command also climbs away.
+    assert guard_velocity(v, np.zeros(3), [ball], CFG, False)[2] > out[2]
+
+
 def test_the_lower_uav_moves_aside_the_higher_one_climbs():
     above, below = np.array([0.0, 0.0, 10.0]), np.array([1.0, 0.0, 7.0])
     v_up = guard_velocity(np.zeros(3), above, [_peer(below)], CFG, False)

@@ -15,12 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from aircatch.config.models import UavConfig
+from aircatch.config.models import SeparationConfig, UavConfig
 from aircatch.guidance.ball_feedforward import BallFeedForward
 from aircatch.guidance.image_pd import ImageTarget
 from aircatch.messages import BodyVelocityCommand, PeerState, PositionCommand
 from aircatch.mission.comms import MessageBus
-from aircatch.mission.separation import PeerTable, guard_velocity
+from aircatch.mission.separation import PeerPrediction, PeerTable, guard_velocity
 from aircatch.perception.cascade import CascadeParams
 from aircatch.perception.ball_perception import BallPerception, CameraView
 from aircatch.sensors.ball_camera import BallCamera
@@ -180,24 +180,34 @@ class Agent:
         self.send(BodyVelocityCommand(cmd.t, np.array([c * v_W[0] + s * v_W[1], -s * v_W[0] + c * v_W[1], v_W[2]]),
                                       yaw_rate))
 
+    def keep_off(self, t: float) -> tuple[list[PeerPrediction], SeparationConfig] | None:
+        """Things other than our peers that this UAV closes on no faster than it can brake,
+        with the guard's settings for them (no push: see :func:`guard_velocity`); none here."""
+        return None
+
     def guard_acts(self, t: float, p_W: np.ndarray, v_W: np.ndarray) -> bool:
         """Would the separation guard change the world velocity ``v_W`` of a UAV at ``p_W``?"""
-        if not self.cfg.separation.enabled:
-            return False
-        guarded = guard_velocity(v_W, p_W, self.peers.predictions(t), self.cfg.separation, self.right_of_way)
-        return not np.array_equal(guarded, v_W)
+        return not np.array_equal(self._guarded(t, p_W, v_W), v_W)
+
+    def _guarded(self, t: float, p_W: np.ndarray, v_W: np.ndarray) -> np.ndarray:
+        """The world velocity ``v_W`` filtered against the peers, then against :meth:`keep_off`'s
+        things, which keep their course whatever we do."""
+        v = v_W
+        peers = self.peers.predictions(t) if self.cfg.separation.enabled else []
+        if peers:
+            v = guard_velocity(v, p_W, peers, self.cfg.separation, self.right_of_way)
+        off = self.keep_off(t)
+        if off is not None:
+            things, cfg = off
+            v = guard_velocity(v, p_W, things, cfg, right_of_way=False, push=False)
+        return v
 
     def _keep_apart(self, t: float, v_H: np.ndarray) -> np.ndarray:
         """The heading-frame velocity ``v_H`` filtered by the separation guard."""
-        if not self.cfg.separation.enabled:
-            return v_H
-        peers = self.peers.predictions(t)
-        if not peers:
-            return v_H
         st = self.vehicle.state()
         c, s = math.cos(st.yaw), math.sin(st.yaw)
         v_W = np.array([c * v_H[0] - s * v_H[1], s * v_H[0] + c * v_H[1], v_H[2]])
-        g = guard_velocity(v_W, st.p_W, peers, self.cfg.separation, self.right_of_way)
+        g = self._guarded(t, st.p_W, v_W)
         if np.array_equal(g, v_W):
             return v_H  # untouched: not even the rounding of two rotations
         return np.array([c * g[0] + s * g[1], -s * g[0] + c * g[1], g[2]])

@@ -18,6 +18,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from aircatch.config.models import SeparationConfig
 from aircatch.errors import AircatchError
 from aircatch.geometry.rotations import camera_rotation
 from aircatch.guidance.image_pd import ImageTarget, add_target_velocity, camera_to_heading_frame, image_pd
@@ -26,7 +27,7 @@ from aircatch.guidance.path_alignment import (air_past_ball_window, course_beari
 from aircatch.guidance.target_switch import TargetSwitch, VisualTarget
 from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, PositionCommand, TrackState
 from aircatch.mission.agent import Agent, image_target
-from aircatch.mission.separation import landing_escape
+from aircatch.mission.separation import PeerPrediction, landing_escape
 from aircatch.perception.ball_world_filter import OWN_FRAME
 from aircatch.sensors.camera_pose import EE_CAMERA_AHEAD_OF_BASE_M
 from aircatch.vehicle.interface import FlightMode
@@ -69,6 +70,9 @@ class GrabberOutcome(enum.Enum):
 # Where a closed grab switch is not the run-in's own: a ball can still end up in the basket there.
 _OUTSIDE_RUN_IN = (GrabberState.TRANSIT, GrabberState.SEARCH, GrabberState.TRACK, GrabberState.ALIGN,
                    GrabberState.BACKOFF)
+# Where the grabber closes on the ball no faster than it can brake short of it: everywhere but
+# lining up, the run-in and after the grab, where it closes on it on purpose.
+_KEEP_OFF_BALL = (GrabberState.TRANSIT, GrabberState.SEARCH, GrabberState.TRACK, GrabberState.BACKOFF)
 
 
 class GrabberAgent(Agent):
@@ -127,6 +131,13 @@ class GrabberAgent(Agent):
         self._closed_s = 0.0
         self._stray_closed_s = 0.0
         self._search_origin = None
+        # The ball as a thing to brake short of (Agent.keep_off): at the minimum tracking range,
+        # on the separation guard's braking curve.  A transit flown at the autopilot's 5 m/s
+        # onto a ball coming the other way met it at 7 m/s of closing 9 m out, as the body
+        # camera took over, and the vehicle's second of braking ended on the claws
+        # (collaborative trial 181).
+        self._ball_guard = SeparationConfig(guard_distance_m=self.mc.track_min_range_m,
+                                            braking_decel_mps2=self.cfg.separation.braking_decel_mps2)
 
     # ------------------------------------------------------------------------------- inputs
     def on_message(self, t: float, msg: object) -> None:
@@ -145,6 +156,12 @@ class GrabberAgent(Agent):
         """From lining up to braking with the ball (a sidestep there misses or drops it), and in
         the autopilot's descent, which no guard filters."""
         return self.state in (GrabberState.ALIGN, GrabberState.APPROACH, GrabberState.EGRESS, GrabberState.LAND)
+
+    def keep_off(self, t: float) -> tuple[list[PeerPrediction], SeparationConfig] | None:
+        est = self._fresh_estimate(t) if self.state in _KEEP_OFF_BALL else None
+        if est is None:
+            return None
+        return [PeerPrediction("ball", est[0], est[1], right_of_way=True)], self._ball_guard
 
     def _fresh_estimate(self, t: float):
         w = self.perception.world

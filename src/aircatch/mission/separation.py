@@ -78,10 +78,12 @@ def allowed_closing(d: float, cfg: SeparationConfig) -> float:
 
 
 def guard_velocity(v_W: np.ndarray, p_W: np.ndarray, peers: list[PeerPrediction],
-                   cfg: SeparationConfig, right_of_way: bool) -> np.ndarray:
+                   cfg: SeparationConfig, right_of_way: bool, push: bool = True) -> np.ndarray:
     """The velocity command ``v_W`` (3,) (m/s, world) of a UAV at ``p_W`` (3,) (m), filtered
     against ``peers`` (see the module's equations); the command itself where no peer calls for
-    a change.  A peer that gives way to us while we keep our course is left to do so.
+    a change.  A peer that gives way to us while we keep our course is left to do so.  Without
+    ``push`` the closing is held under the braking curve only: for a thing whose neighbourhood
+    has its own way out (the ball, under its rod and drone, where climbing away is wrong).
 
     Peers are handled one after another: with two UAVs, as here, the result is exact; with more,
     the push from one may close a little on another.
@@ -99,7 +101,7 @@ def guard_velocity(v_W: np.ndarray, p_W: np.ndarray, peers: list[PeerPrediction]
         excess = peer_closing - float(v @ n) - allowed_closing(d, cfg)
         if excess > 0.0:
             v += excess * n
-        if d >= cfg.guard_distance_m:
+        if not push or d >= cfg.guard_distance_m:
             continue
         away = np.array([n[0], n[1], 0.0])
         h = float(np.linalg.norm(away))
