@@ -158,6 +158,7 @@ class GrabberAgent(Agent):
         return self.state in (GrabberState.ALIGN, GrabberState.APPROACH, GrabberState.EGRESS, GrabberState.LAND)
 
     def keep_off(self, t: float) -> tuple[list[PeerPrediction], SeparationConfig] | None:
+        """The ball's fresh estimate, keeping its course, in the states that keep off it."""
         est = self._fresh_estimate(t) if self.state in _KEEP_OFF_BALL else None
         if est is None:
             return None
