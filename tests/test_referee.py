@@ -73,6 +73,9 @@ def test_contact_rules_part_by_part():
     assert collision(ring, ball, False) is None           # the ball in the ring and basket
     assert collision(prop, ball, False) and collision(prop, ball, True) is None
     assert collision(prop, Touch("ground", Part.GROUND, "ground"), False) is None
+    pole = Touch("object", Part.OBJECT, "red_pole_ball_pole")
+    assert collision(ring, pole, False) and collision(Touch("grabber", Part.AIRFRAME, "grabber_leg1"), pole, True)
+    assert collision(ball, pole, False) is None and collision(rod, pole, False) is None
 
 
 def _pair(make_scenario, gap_m):

@@ -52,18 +52,19 @@ def test_inside_it_the_closing_part_goes_and_a_push_away_comes():
     assert out[2] == pytest.approx(push / math.sqrt(2))
 
 
-def test_without_the_push_a_thing_that_keeps_its_course_is_braked_short_of_and_not_climbed_away_from():
-    # The ball 3 m ahead and below, coming at 2 m/s: inside the guard distance all closing goes,
-    # its own included, and nothing else changes: no push away and up towards its rod and drone.
-    ball = _peer([3.0, 0.0, -0.5], v=(-2.0, 0.0, 0.0), right_of_way=True)
-    v = np.array([1.0, 0.5, 0.0])
-    out = guard_velocity(v, np.zeros(3), [ball], CFG, False, push=False)
-    n = -np.array([3.0, 0.0, -0.5]) / np.linalg.norm([3.0, 0.0, -0.5])
-    assert float(out @ n) == pytest.approx(float(ball.v_W @ n))
-    change = out - v
-    assert np.linalg.norm(change - (change @ n) * n) == pytest.approx(0.0, abs=1e-12)
-    # With the push, the same command also climbs away.
-    assert guard_velocity(v, np.zeros(3), [ball], CFG, False)[2] > out[2]
+def test_a_thing_kept_off_level_only_is_braked_short_of_in_the_horizontal_plane_alone():
+    # The ball 3 m ahead and 2 m above, estimated coming at us and down at 3 m/s: inside the guard
+    # distance all horizontal closing goes, its own included, and the climb is left alone: no
+    # push away and up towards its rod and drone, and no braking along the line to it that
+    # would send us down (collaborative_decoys trial 42: into the ground).
+    ball = _peer([3.0, 0.0, 2.0], v=(-2.0, 0.0, -3.0), right_of_way=True)
+    v = np.array([1.0, 0.5, 0.2])
+    out = guard_velocity(v, np.zeros(3), [ball], CFG, False, level_only=True)
+    assert out[0] == pytest.approx(-2.0)
+    assert out[1] == pytest.approx(0.5) and out[2] == pytest.approx(0.2)
+    # Treated as a peer, the same command is turned down and pushed.
+    full = guard_velocity(v, np.zeros(3), [ball], CFG, False)
+    assert full[2] < 0.0
 
 
 def test_the_lower_uav_moves_aside_the_higher_one_climbs():

@@ -174,7 +174,11 @@ class Referee:
 
 def collision(a: Touch, b: Touch, ball_caught: bool) -> str | None:
     """What makes the contact of ``a`` and ``b`` a collision, or None if it is none (the rod in
-    the basket's slot, the ball in the basket, anything on the ground or on a static object).
+    the basket's slot, the ball in the basket, anything on the ground, the target's things on a
+    static object).  Our UAVs touching a static object of the scene (a decoy's pole, a box, a
+    roof) is a crash, whichever part: a grabber that lined up on the ball on a pole ran its ring
+    into the pole, and one whose legs caught a roof sat on it for the rest of the run
+    (``collaborative_decoys`` trials 42 and 52 ended as "ball lost from view").
     ``ball_caught``: the ball has lain in a basket (after that, it touching a UAV is handling)."""
     ours = [x for x in (a, b) if x.part in _OURS]
     if len(ours) == 2:
@@ -182,7 +186,7 @@ def collision(a: Touch, b: Touch, ball_caught: bool) -> str | None:
     if not ours:
         return None
     us, other = ours[0], (b if ours[0] is a else a)
-    hit = (other.part == Part.DRONE
+    hit = (other.part in (Part.DRONE, Part.OBJECT)
            or (other.part == Part.ROD and us.part == Part.AIRFRAME)
            or (other.part == Part.BALL and us.part == Part.AIRFRAME and not ball_caught))
     return f"{other} struck {us}" if hit else None

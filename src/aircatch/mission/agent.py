@@ -181,8 +181,9 @@ class Agent:
                                       yaw_rate))
 
     def keep_off(self, t: float) -> tuple[list[PeerPrediction], SeparationConfig] | None:
-        """Things other than our peers that this UAV closes on no faster than it can brake,
-        with the guard's settings for them (no push: see :func:`guard_velocity`); none here."""
+        """Things other than our peers that this UAV closes on no faster than it can brake, in
+        the horizontal plane (:func:`guard_velocity`'s ``level_only``), with the guard's settings
+        for them; none here."""
         return None
 
     def guard_acts(self, t: float, p_W: np.ndarray, v_W: np.ndarray) -> bool:
@@ -199,7 +200,7 @@ class Agent:
         off = self.keep_off(t)
         if off is not None:
             things, cfg = off
-            v = guard_velocity(v, p_W, things, cfg, right_of_way=False, push=False)
+            v = guard_velocity(v, p_W, things, cfg, right_of_way=False, level_only=True)
         return v
 
     def _keep_apart(self, t: float, v_H: np.ndarray) -> np.ndarray:

@@ -78,12 +78,17 @@ def allowed_closing(d: float, cfg: SeparationConfig) -> float:
 
 
 def guard_velocity(v_W: np.ndarray, p_W: np.ndarray, peers: list[PeerPrediction],
-                   cfg: SeparationConfig, right_of_way: bool, push: bool = True) -> np.ndarray:
+                   cfg: SeparationConfig, right_of_way: bool, level_only: bool = False) -> np.ndarray:
     """The velocity command ``v_W`` (3,) (m/s, world) of a UAV at ``p_W`` (3,) (m), filtered
     against ``peers`` (see the module's equations); the command itself where no peer calls for
-    a change.  A peer that gives way to us while we keep our course is left to do so.  Without
-    ``push`` the closing is held under the braking curve only: for a thing whose neighbourhood
-    has its own way out (the ball, under its rod and drone, where climbing away is wrong).
+    a change.  A peer that gives way to us while we keep our course is left to do so.  With
+    ``level_only`` distances, directions and closing speeds are the horizontal ones and there is
+    no push: the closing is held under the braking curve in the horizontal plane only, for a
+    thing whose neighbourhood has its own way out (the ball, with its rod and drone above and
+    the ground below: a push away and up, or the braking along a line to a ball estimated above
+    or below, sent a grabber towards the one or into the other; ``collaborative_decoys`` trial
+    42, a ball estimated 2 m above and coming down at 3 m/s, and the grabber sent down into the
+    ground at 1.5 m/s).
 
     Peers are handled one after another: with two UAVs, as here, the result is exact; with more,
     the push from one may close a little on another.
@@ -93,6 +98,8 @@ def guard_velocity(v_W: np.ndarray, p_W: np.ndarray, peers: list[PeerPrediction]
         if right_of_way and not q.right_of_way:
             continue
         r = p_W - q.p_W
+        if level_only:
+            r[2] = 0.0
         d = float(np.linalg.norm(r))
         n = r / d if d > _COINCIDENT_M else _UP
         # Giving way to a peer that keeps its course: its closing speed is ours to take.
@@ -101,7 +108,7 @@ def guard_velocity(v_W: np.ndarray, p_W: np.ndarray, peers: list[PeerPrediction]
         excess = peer_closing - float(v @ n) - allowed_closing(d, cfg)
         if excess > 0.0:
             v += excess * n
-        if not push or d >= cfg.guard_distance_m:
+        if level_only or d >= cfg.guard_distance_m:
             continue
         away = np.array([n[0], n[1], 0.0])
         h = float(np.linalg.norm(away))
