@@ -70,9 +70,11 @@ class GrabberOutcome(enum.Enum):
 # Where a closed grab switch is not the run-in's own: a ball can still end up in the basket there.
 _OUTSIDE_RUN_IN = (GrabberState.TRANSIT, GrabberState.SEARCH, GrabberState.TRACK, GrabberState.ALIGN,
                    GrabberState.BACKOFF)
-# Where the grabber closes on the ball no faster than it can brake short of it: everywhere but
-# lining up, the run-in and after the grab, where it closes on it on purpose.
-_KEEP_OFF_BALL = (GrabberState.TRANSIT, GrabberState.SEARCH, GrabberState.TRACK, GrabberState.BACKOFF)
+# Where the grabber closes on the ball no faster than it can brake short of it: on its way there.
+# Tracking has eq. 3's range loop and its minimum range, and the guard on top of them, holding
+# the range while the ball came in, cost the line-up (moving trials 26, 95, 163: missed or out of
+# time with it, caught without).
+_KEEP_OFF_BALL = (GrabberState.TRANSIT, GrabberState.SEARCH)
 
 
 class GrabberAgent(Agent):
