@@ -525,3 +525,26 @@ def test_after_the_grab_the_grabber_levels_out_of_a_peers_column_before_it_lands
     # Once the peer has gone from its column, it lands.
     _run(agent, veh, t, t + 5.0)
     assert veh.landed_called
+
+
+def test_after_the_grab_the_grabber_does_not_come_down_on_a_roof(make_scenario):
+    # The rangefinder sees something 3 m under a grabber 6 m over the EKF's origin: a building's
+    # roof (collaborative_decoys: a capture, then a landing on the red roof).  It moves back
+    # level until the ground is under it, half a second more, and lands.
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False)
+    t = _run(agent, veh, 0.0, 10.0)
+    veh.switch = True
+    t = _run(agent, veh, t, t + 0.6)
+    assert agent.state == GrabberState.EGRESS
+    roof = {"until": math.inf}
+    veh.lidar_altitude = lambda: 3.0 if agent_t["t"] < roof["until"] else 6.0
+    agent_t = {"t": t}
+    t = _run(agent, veh, t, t + 8.0, before=lambda tt: agent_t.update(t=tt))
+    assert not veh.landed_called
+    flown = {c.t: c for c in veh.commands if c.t > t - 2.0}
+    assert flown and all(c.v_B[0] < -1.0 and c.v_B[2] == 0.0 for c in flown.values())
+    roof["until"] = t + 1.0
+    _run(agent, veh, t, t + 1.4, before=lambda tt: agent_t.update(t=tt))
+    assert not veh.landed_called
+    _run(agent, veh, t + 1.4, t + 3.0, before=lambda tt: agent_t.update(t=tt))
+    assert veh.landed_called

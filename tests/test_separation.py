@@ -200,5 +200,7 @@ def test_the_tracker_lands_only_where_its_way_down_meets_no_peer_and_not_the_tar
     # A hovering target is a point: 8 m from it the way down is clear.
     still = (np.array([8.0, 0.0, 6.4]), np.zeros(3))
     assert landing_escape(me, 0.0, [], 4.0, still, 5.0) is None
+    # A roof under us, nothing else: back, away from where it was heading.
+    assert np.allclose(landing_escape(me, 0.0, [], 4.0, None, 5.0, ground_below=False), [-1.0, 0.0, 0.0])
     # Straight above it: backwards, away from where we look.
     assert np.allclose(landing_escape(np.array([8.0, 0.0, 11.0]), 0.0, [], 4.0, still, 5.0), [-1.0, 0.0, 0.0])

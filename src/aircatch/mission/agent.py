@@ -39,6 +39,16 @@ class TargetKnowledge:
     drone_width_m: float = CascadeParams.drone_width_m
 
 
+# Something under us this much above the ground at the EKF's origin (m), by the downward
+# rangefinder, is a roof or a box that a landing would come down on (collaborative_decoys: 25 of
+# 200 trials landed on the red roof's 3 m building); over the gnss preset's vertical error (up to
+# 0.9 m seen) on a flat field.
+_OBJECT_BELOW_M = 1.5
+# The ground seen below for this long (s) before the way down counts as clear: at the landing
+# escape's 1.5 m/s, the propellers' reach past the roof's edge.
+_GROUND_SEEN_S = 0.5
+
+
 class Agent:
     """Base of the role agents.  :meth:`tick` runs at the control rate: it polls the cameras
     (each at its own rate) and, at the guidance rate, reads messages and calls :meth:`step`."""
@@ -67,6 +77,8 @@ class Agent:
         self.state_since = 0.0
         self.log: list[tuple[float, str]] = []
         self._take_off_sent = False
+        # Since when the rangefinder has seen the ground below (s; None: a roof or a box now).
+        self._ground_seen_since: float | None = -math.inf
 
     def take_off_once(self, altitude_m: float) -> None:
         """Arm and take off, the first time only: the states that wait on the climb call it
@@ -179,6 +191,19 @@ class Agent:
         c, s = math.cos(st.yaw), math.sin(st.yaw)
         self.send(BodyVelocityCommand(cmd.t, np.array([c * v_W[0] + s * v_W[1], -s * v_W[0] + c * v_W[1], v_W[2]]),
                                       yaw_rate))
+
+    def ground_below(self, t: float, st) -> bool:
+        """Whether the way down is clear of the scene's objects: the rangefinder has seen the
+        ground (no more than ``_OBJECT_BELOW_M`` short of our height over the EKF's origin) for
+        ``_GROUND_SEEN_S`` since it last saw an object there.  Without a reading (out of range, none fitted) there is nothing to
+        tell, and the way counts as clear."""
+        lidar = self.vehicle.lidar_altitude()
+        if math.isfinite(lidar) and lidar < st.p_W[2] - _OBJECT_BELOW_M:
+            self._ground_seen_since = None
+            return False
+        if self._ground_seen_since is None:
+            self._ground_seen_since = t
+        return t - self._ground_seen_since >= _GROUND_SEEN_S
 
     def keep_off(self, t: float) -> tuple[list[PeerPrediction], SeparationConfig] | None:
         """Things other than our peers that this UAV closes on no faster than it can brake, in

@@ -573,7 +573,8 @@ class GrabberAgent(Agent):
                 # speed, landed 2.0 m beside the tracker coming down over the target).
                 sep = self.cfg.separation
                 peers = [q.p_W for q in self.peers.predictions(t)] if sep.enabled else []
-                away = landing_escape(st.p_W, st.yaw, peers, sep.guard_distance_m, None, 0.0)
+                away = landing_escape(st.p_W, st.yaw, peers, sep.guard_distance_m, None, 0.0,
+                                      self.ground_below(t, st))
                 if away is not None and since < down + _CLEAR_LANDING_TIMEOUT_S:
                     v = sep.max_push_mps * away
                     c, s_ = math.cos(st.yaw), math.sin(st.yaw)

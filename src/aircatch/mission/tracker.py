@@ -230,7 +230,7 @@ class TrackerAgent(Agent):
             sep = self.cfg.separation
             peers = [q.p_W for q in self.peers.predictions(t)] if sep.enabled else []
             away = landing_escape(st.p_W, st.yaw, peers, sep.guard_distance_m, self._target_track,
-                                  self.tc.landing_track_clearance_m)
+                                  self.tc.landing_track_clearance_m, self.ground_below(t, st))
             if away is None or t - self.state_since > self.tc.clear_landing_timeout_s:
                 self.vehicle.land()
                 self._landing = True
