@@ -18,7 +18,7 @@ import numpy as np
 from aircatch.config.models import SeparationConfig, UavConfig
 from aircatch.guidance.ball_feedforward import BallFeedForward
 from aircatch.guidance.image_pd import ImageTarget
-from aircatch.messages import BodyVelocityCommand, PeerState, PositionCommand
+from aircatch.messages import BodyVelocityCommand, PeerState, PositionCommand, VehicleState
 from aircatch.mission.comms import MessageBus
 from aircatch.mission.separation import PeerPrediction, PeerTable, guard_velocity
 from aircatch.perception.cascade import CascadeParams
@@ -192,11 +192,11 @@ class Agent:
         self.send(BodyVelocityCommand(cmd.t, np.array([c * v_W[0] + s * v_W[1], -s * v_W[0] + c * v_W[1], v_W[2]]),
                                       yaw_rate))
 
-    def ground_below(self, t: float, st) -> bool:
+    def ground_below(self, t: float, st: VehicleState) -> bool:
         """Whether the way down is clear of the scene's objects: the rangefinder has seen the
         ground (no more than ``_OBJECT_BELOW_M`` short of our height over the EKF's origin) for
-        ``_GROUND_SEEN_S`` since it last saw an object there.  Without a reading (out of range, none fitted) there is nothing to
-        tell, and the way counts as clear."""
+        ``_GROUND_SEEN_S`` since it last saw an object there.  Without a reading (out of range,
+        none fitted) there is nothing to tell, and the way counts as clear."""
         lidar = self.vehicle.lidar_altitude()
         if math.isfinite(lidar) and lidar < st.p_W[2] - _OBJECT_BELOW_M:
             self._ground_seen_since = None
