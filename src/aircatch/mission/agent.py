@@ -20,7 +20,7 @@ from aircatch.guidance.ball_feedforward import BallFeedForward
 from aircatch.guidance.image_pd import ImageTarget
 from aircatch.messages import BodyVelocityCommand, PeerState, PositionCommand, VehicleState
 from aircatch.mission.comms import MessageBus
-from aircatch.mission.separation import PeerPrediction, PeerTable, guard_velocity
+from aircatch.mission.separation import PeerPrediction, PeerTable, guard_velocity, landing_escape
 from aircatch.perception.cascade import CascadeParams
 from aircatch.perception.ball_perception import BallPerception, CameraView
 from aircatch.sensors.ball_camera import BallCamera
@@ -192,7 +192,23 @@ class Agent:
         self.send(BodyVelocityCommand(cmd.t, np.array([c * v_W[0] + s * v_W[1], -s * v_W[0] + c * v_W[1], v_W[2]]),
                                       yaw_rate))
 
-    def ground_below(self, t: float, st: VehicleState) -> bool:
+    def landing_way_out(self, t: float, st: VehicleState, track: tuple[np.ndarray, np.ndarray] | None = None,
+                        track_clearance_m: float = 0.0) -> np.ndarray | None:
+        """:func:`landing_escape` for this UAV now: its peers' columns, the target's ``track``
+        and what the rangefinder sees below (the descent is the autopilot's, which no guard
+        filters)."""
+        sep = self.cfg.separation
+        peers = [q.p_W for q in self.peers.predictions(t)] if sep.enabled else []
+        return landing_escape(st.p_W, st.yaw, peers, sep.guard_distance_m, track, track_clearance_m,
+                              self._ground_below(t, st))
+
+    def move_level(self, t: float, st: VehicleState, away_W: np.ndarray) -> None:
+        """Level, at the guard's push speed, along the world direction ``away_W``."""
+        v = self.cfg.separation.max_push_mps * away_W
+        c, s = math.cos(st.yaw), math.sin(st.yaw)
+        self.send(BodyVelocityCommand(t, np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1], 0.0]), 0.0))
+
+    def _ground_below(self, t: float, st: VehicleState) -> bool:
         """Whether the way down is clear of the scene's objects: the rangefinder has seen the
         ground (no more than ``_OBJECT_BELOW_M`` short of our height over the EKF's origin) for
         ``_GROUND_SEEN_S`` since it last saw an object there.  Without a reading (out of range,

@@ -27,7 +27,7 @@ from aircatch.guidance.path_alignment import (air_past_ball_window, course_beari
 from aircatch.guidance.target_switch import TargetSwitch, VisualTarget
 from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, PositionCommand, TrackState
 from aircatch.mission.agent import Agent, image_target
-from aircatch.mission.separation import PeerPrediction, landing_escape
+from aircatch.mission.separation import PeerPrediction
 from aircatch.perception.ball_world_filter import OWN_FRAME
 from aircatch.sensors.camera_pose import EE_CAMERA_AHEAD_OF_BASE_M
 from aircatch.vehicle.interface import FlightMode
@@ -396,10 +396,10 @@ class GrabberAgent(Agent):
         would not say so.  A peer's report is of its frame, a metre off: no range then."""
         if body.seen:
             return body.estimate.range_m
-        w = self.perception.world
-        if w.frame != OWN_FRAME or self._fresh_estimate(t) is None:
+        est = self._fresh_estimate(t)
+        if est is None or self.perception.world.frame != OWN_FRAME:
             return None
-        return float(np.linalg.norm(w.estimate(t)[0] - st.p_W))
+        return float(np.linalg.norm(est[0] - st.p_W))
 
     def _align(self, t, st, body, ee) -> None:
         if ee is None or ee.estimate is None or t - self._seen_ee_t > self.mc.lost_timeout_s:
@@ -571,14 +571,9 @@ class GrabberAgent(Agent):
                 # The descent is the autopilot's, which no guard filters: first level out of a
                 # peer's column (collaborative trial 96: the grabber, carried on at the target's
                 # speed, landed 2.0 m beside the tracker coming down over the target).
-                sep = self.cfg.separation
-                peers = [q.p_W for q in self.peers.predictions(t)] if sep.enabled else []
-                away = landing_escape(st.p_W, st.yaw, peers, sep.guard_distance_m, None, 0.0,
-                                      self.ground_below(t, st))
+                away = self.landing_way_out(t, st)
                 if away is not None and since < down + _CLEAR_LANDING_TIMEOUT_S:
-                    v = sep.max_push_mps * away
-                    c, s_ = math.cos(st.yaw), math.sin(st.yaw)
-                    self.send(BodyVelocityCommand(t, np.array([c * v[0] + s_ * v[1], -s_ * v[0] + c * v[1], 0.0]), 0.0))
+                    self.move_level(t, st, away)
                     return
                 self.vehicle.land()
                 self.set_state(t, GrabberState.LAND)

@@ -19,7 +19,6 @@ import numpy as np
 from aircatch.guidance.image_pd import ImageTarget, add_target_velocity, camera_to_heading_frame, image_pd
 from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, PositionCommand
 from aircatch.mission.agent import Agent, image_target
-from aircatch.mission.separation import landing_escape
 from aircatch.vehicle.interface import FlightMode
 
 
@@ -227,18 +226,13 @@ class TrackerAgent(Agent):
 
     def _land(self, t, st, view) -> None:
         if not self._landing:
-            sep = self.cfg.separation
-            peers = [q.p_W for q in self.peers.predictions(t)] if sep.enabled else []
-            away = landing_escape(st.p_W, st.yaw, peers, sep.guard_distance_m, self._target_track,
-                                  self.tc.landing_track_clearance_m, self.ground_below(t, st))
+            away = self.landing_way_out(t, st, self._target_track, self.tc.landing_track_clearance_m)
             if away is None or t - self.state_since > self.tc.clear_landing_timeout_s:
                 self.vehicle.land()
                 self._landing = True
             else:
                 # Level, at the guard's push speed, until the way down is clear.
-                v = sep.max_push_mps * away
-                c, s = math.cos(st.yaw), math.sin(st.yaw)
-                self.send(BodyVelocityCommand(t, np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1], 0.0]), 0.0))
+                self.move_level(t, st, away)
             return
         if self.vehicle.mode() == FlightMode.LANDED:
             self.set_state(t, TrackerState.DONE)
