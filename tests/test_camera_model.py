@@ -451,3 +451,32 @@ def test_ray_box_and_sphere_visibility_geometry():
     v = sphere_view(K, R, np.zeros(3), np.array([3.0, 0.0, 0.0]), 0.18, (box,))
     assert v.visible == 1.0 and v.centre_occluded_by is None
     assert sphere_view(K, R, np.zeros(3), np.array([-3.0, 0.0, 0.0]), 0.18) is None
+
+
+def test_boxes_skipped_by_their_bounding_sphere_leave_every_view_as_traced(monkeypatch):
+    """Occluders the view leaves out untraced (beyond the sphere, or outside its cone of rays)
+    could not have hidden any of it: over random scenes, boxes grazing the sphere's cone and
+    lying just behind or in front of it included, every view equals the one traced through all."""
+    import aircatch.geometry.occlusion as occlusion
+    rng = np.random.default_rng(7)
+    K = intrinsics_from_fovy(640, 480, 43.3)
+    R = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    scenes = []
+    for _ in range(300):
+        centre = np.array([rng.uniform(2.0, 30.0), *rng.uniform(-3.0, 3.0, 2)])
+        boxes = []
+        for i in range(4):
+            q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+            # Near the line of sight, at ranges from the camera to beyond the ball.
+            p = centre * rng.uniform(0.2, 1.3) + rng.normal(scale=0.6, size=3)
+            boxes.append(OrientedBox(f"b{i}", p, q, rng.uniform(0.05, 0.6, 3)))
+        scenes.append((centre, tuple(boxes)))
+    verdicts = []
+    real = occlusion._cannot_block
+    monkeypatch.setattr(occlusion, "_cannot_block", lambda *a: verdicts.append(real(*a)) or verdicts[-1])
+    culled = [sphere_view(K, R, np.zeros(3), c, 0.5, b) for c, b in scenes]
+    monkeypatch.setattr(occlusion, "_cannot_block", lambda *a: False)
+    traced = [sphere_view(K, R, np.zeros(3), c, 0.5, b) for c, b in scenes]
+    assert culled == traced
+    hidden = sum(v is not None and v.visible < v.in_image for v in traced)
+    assert sum(verdicts) > 100 and len(verdicts) - sum(verdicts) > 100 and hidden > 30

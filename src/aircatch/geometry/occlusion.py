@@ -7,6 +7,7 @@ coarse but enough for a drone's body and propellers, a building or a pole.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -136,12 +137,40 @@ def sphere_view(K: CameraIntrinsics, R_WC: np.ndarray, p_WC: np.ndarray, centre_
         r = 0.5 * diameter_m
         t_sphere = tc - np.sqrt(np.maximum(r * r - miss2, 0.0))
         to_centre = (oc / dist)[None]
+        cos_spread = float(np.min(rays_W @ to_centre[0]))
         for box in occluders:
+            if _cannot_block(box, p_WC, to_centre[0], dist, cos_spread):
+                continue
             blocked |= ray_box_distance(p_WC, rays_W, box) < t_sphere
             if centre_by is None and ray_box_distance(p_WC, to_centre, box)[0] < dist - r:
                 centre_by = box.name
     visible = float((inside & ~blocked).mean())
     return SphereView(float(u), float(v), float(d), dist, in_image, visible, centre_by)
+
+
+# Margin (m, rad) by which a box must clear the rays before it is skipped, far above the rounding
+# of the distances and angles it is compared with, far below any box or sphere of the scene.
+_CULL_MARGIN = 1e-6
+
+
+def _cannot_block(box: OrientedBox, p_WC: np.ndarray, to_centre: np.ndarray, dist: float,
+                  cos_spread: float) -> bool:
+    """Can no ray of :func:`sphere_view` meet ``box`` before the sphere?  Tested on the box's
+    bounding sphere, so a True is certain and the view is as if the box had been traced: the box
+    lies wholly beyond the sphere's centre (every ray meets the sphere at most ``dist`` along
+    it), or outside the cone of the rays (half angle acos(``cos_spread``) about ``to_centre``).
+    Most occluders (the other UAVs, a scene's poles and buildings) are one or the other, and
+    tracing 65 rays through each is most of a camera model's frame."""
+    to_box = box.p_W - p_WC
+    c = float(np.linalg.norm(to_box))
+    radius = float(np.linalg.norm(box.half))
+    if c <= radius + _CULL_MARGIN:
+        return False
+    if c - radius > dist + _CULL_MARGIN:
+        return True
+    spread = math.acos(min(max(cos_spread, -1.0), 1.0))
+    off = math.acos(min(max(float(to_box @ to_centre) / c, -1.0), 1.0))
+    return off - math.asin(radius / c) > spread + _CULL_MARGIN
 
 
 def box_image_extent(K: CameraIntrinsics, R_WC: np.ndarray, p_WC: np.ndarray, points_W: np.ndarray

@@ -92,7 +92,10 @@ def sphere_image_circle(K: CameraIntrinsics, R_WC: np.ndarray, p_WC: np.ndarray,
     theta = float(np.arctan2(np.hypot(p_C[0], p_C[1]), p_C[2]))
     alpha = float(np.arcsin(min(0.5 * diameter / dist, 1.0)))
     if theta + alpha >= np.pi / 2 - 1e-9:
-        raise ValueError(f"sphere at p_C={p_C} (diameter {diameter} m) is not wholly in front of the camera")
+        # Floats, not the array: the camera model meets this for every ball behind a camera, and
+        # numpy's array printing costs more than the whole projection.
+        raise ValueError(f"sphere at p_C=({p_C[0]:.3f}, {p_C[1]:.3f}, {p_C[2]:.3f}) m (diameter "
+                         f"{diameter} m) is not wholly in front of the camera")
     rho, mean_semi_axis = sphere_ellipse(theta, alpha)
     phi = np.arctan2(p_C[1], p_C[0])
     return np.array([K.cx + K.fx * rho * np.cos(phi), K.cy + K.fy * rho * np.sin(phi),
