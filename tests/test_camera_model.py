@@ -463,7 +463,8 @@ def test_boxes_skipped_by_their_bounding_sphere_leave_every_view_as_traced(monke
     R = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
     scenes = []
     for _ in range(300):
-        centre = np.array([rng.uniform(2.0, 30.0), *rng.uniform(-3.0, 3.0, 2)])
+        # Some in the image, some in front of the camera but out of its view.
+        centre = np.array([rng.uniform(2.0, 30.0), *rng.uniform(-12.0, 12.0, 2)])
         boxes = []
         for i in range(4):
             q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
@@ -478,5 +479,14 @@ def test_boxes_skipped_by_their_bounding_sphere_leave_every_view_as_traced(monke
     monkeypatch.setattr(occlusion, "_cannot_block", lambda *a: False)
     traced = [sphere_view(K, R, np.zeros(3), c, 0.5, b) for c, b in scenes]
     assert culled == traced
+    for (c, boxes), v in zip(scenes, culled):
+        if v is not None:  # the centre's occluder: the first box its ray enters short of the sphere
+            to_c = c / np.linalg.norm(c)
+            first = next((b.name for b in boxes if ray_box_distance(np.zeros(3), to_c[None], b)[0]
+                          < v.distance_m - 0.25), None)
+            assert v.centre_occluded_by == first
     hidden = sum(v is not None and v.visible < v.in_image for v in traced)
-    assert sum(verdicts) > 100 and len(verdicts) - sum(verdicts) > 100 and hidden > 30
+    centre_hidden_out_of_view = sum(v is not None and v.in_image == 0.0 and v.centre_occluded_by is not None
+                                    for v in traced)
+    assert sum(verdicts) > 100 and len(verdicts) - sum(verdicts) > 100
+    assert hidden > 30 and centre_hidden_out_of_view > 5

@@ -125,7 +125,17 @@ def sphere_view(K: CameraIntrinsics, R_WC: np.ndarray, p_WC: np.ndarray, centre_
         ij[:, 1] = np.clip(ij[:, 1], 0, K.height - 1)
         blocked[np.nonzero(inside)[0]] = hidden_px[ij[:, 1], ij[:, 0]]
     centre_by = None
-    if occluders:
+    r = 0.5 * diameter_m
+    if occluders and not inside.any():
+        # Nothing of it in the image, so nothing to hide but its centre, on one ray (most decoys
+        # in front of a camera are off to the side of its view).
+        to_c = (centre_W - p_WC) / dist
+        for box in occluders:
+            if (not _cannot_block(box, p_WC, to_c, dist, 1.0)
+                    and ray_box_distance(p_WC, to_c[None], box)[0] < dist - r):
+                centre_by = box.name
+                break
+    elif occluders:
         rays_C = np.column_stack([(pts[:, 0] - K.cx) / K.fx, (pts[:, 1] - K.cy) / K.fy,
                                   np.ones(len(pts))])
         rays_W = rays_C @ R_WC.T
@@ -134,7 +144,6 @@ def sphere_view(K: CameraIntrinsics, R_WC: np.ndarray, p_WC: np.ndarray, centre_
         oc = centre_W - p_WC
         tc = rays_W @ oc
         miss2 = np.maximum(oc @ oc - tc * tc, 0.0)
-        r = 0.5 * diameter_m
         t_sphere = tc - np.sqrt(np.maximum(r * r - miss2, 0.0))
         to_centre = (oc / dist)[None]
         cos_spread = float(np.min(rays_W @ to_centre[0]))
@@ -162,8 +171,8 @@ def _cannot_block(box: OrientedBox, p_WC: np.ndarray, to_centre: np.ndarray, dis
     Most occluders (the other UAVs, a scene's poles and buildings) are one or the other, and
     tracing 65 rays through each is most of a camera model's frame."""
     to_box = box.p_W - p_WC
-    c = float(np.linalg.norm(to_box))
-    radius = float(np.linalg.norm(box.half))
+    c = math.hypot(to_box[0], to_box[1], to_box[2])
+    radius = math.hypot(box.half[0], box.half[1], box.half[2])
     if c <= radius + _CULL_MARGIN:
         return False
     if c - radius > dist + _CULL_MARGIN:
