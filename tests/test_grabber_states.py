@@ -33,9 +33,10 @@ class RecordingVehicle(Vehicle):
         self.switch = False
         self.landed_called = False
         self.wind = None
+        self.v = np.zeros(3)
 
     def state(self):
-        return VehicleState(0.0, self.p.copy(), np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3))
+        return VehicleState(0.0, self.p.copy(), self.v.copy(), np.array([1.0, 0, 0, 0]), np.zeros(3))
 
     def mode(self):
         return self.flight_mode
@@ -547,4 +548,41 @@ def test_after_the_grab_the_grabber_does_not_come_down_on_a_roof(make_scenario):
     _run(agent, veh, t, t + 1.4, before=lambda tt: agent_t.update(t=tt))
     assert not veh.landed_called
     _run(agent, veh, t + 1.4, t + 3.0, before=lambda tt: agent_t.update(t=tt))
+    assert veh.landed_called
+
+
+def _egress_until_landing(make_scenario, v_W=(0.0, 0.0, 0.0), moving_from=0.0, until=40.0):
+    """A grabber after its grab, its vehicle moving at ``v_W`` from ``moving_from`` (s): when LAND
+    was sent (None: not by ``until``), the agent and the vehicle."""
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False)
+    t = _run(agent, veh, 0.0, 10.0)
+    veh.switch = True
+    while not veh.landed_called and t < until:
+        if t >= moving_from:
+            veh.v = np.array(v_W, float)
+        t = _run(agent, veh, t, t + 0.01)
+    return (t if veh.landed_called else None), agent, veh
+
+
+@pytest.mark.parametrize("slows_down", [True, False])
+def test_the_grabber_comes_to_a_stop_before_its_descent(make_scenario, slows_down):
+    # LAND comes down where the autopilot stops, not where it is sent: sent at the egress's
+    # 1.4 m/s, the grabber braked 0.7 m on, onto a roof its rangefinder had not yet seen
+    # (collaborative_decoys 43).  Over clear ground it flies level to a stop first and lands once
+    # slow, or after the second a stop takes where its speed estimate stays high.
+    due, _, _ = _egress_until_landing(make_scenario)
+    assert due is not None  # hovering, it lands as soon as the egress is over
+    landed, agent, veh = _egress_until_landing(make_scenario, [1.4, 0.0, 0.0], moving_from=due - 0.5,
+                                               until=due + 0.8)
+    assert landed is None
+    flown = {c.t: c for c in veh.commands if c.t >= due}  # the last set-point of each step
+    assert flown and all(np.array_equal(c.v_B, np.zeros(3)) and c.yaw_rate == 0.0 for c in flown.values())
+    t = due + 0.8
+    if slows_down:
+        veh.v = np.array([0.1, 0.05, 0.0])
+        _run(agent, veh, t, t + 0.06)  # the next guidance step
+    else:
+        _run(agent, veh, t, due + 0.95)
+        assert not veh.landed_called
+        _run(agent, veh, due + 0.95, due + 1.05)
     assert veh.landed_called

@@ -47,6 +47,13 @@ _OBJECT_BELOW_M = 1.5
 # The ground seen below for this long (s) before the way down counts as clear: at the landing
 # escape's 1.5 m/s, the propellers' reach past the roof's edge.
 _GROUND_SEEN_S = 0.5
+# The landing's descent starts once the UAV is this slow (m/s) or has braked this long (s).  Sent
+# LAND at the egress's 1.4 m/s, the grabber braked 0.7 m on, onto the roof that its rangefinder
+# had not yet seen (collaborative_decoys 43).  From 0.25 m/s the autopilot stops within 0.1 m;
+# from the guard's 1.5 m/s push it stops in under a second (4 m/s^2, 5 m/s^3 of jerk), which also
+# bounds the wait where the velocity estimate is noisier than that speed (the degraded preset).
+_STOPPED_MPS = 0.25
+_BRAKE_S = 1.0
 
 
 class Agent:
@@ -79,6 +86,8 @@ class Agent:
         self._take_off_sent = False
         # Since when the rangefinder has seen the ground below (s; None: a roof or a box now).
         self._ground_seen_since: float | None = -math.inf
+        # Since when the landing has braked over clear ground (s; None: not yet).
+        self._braking_since: float | None = None
 
     def take_off_once(self, altitude_m: float) -> None:
         """Arm and take off, the first time only: the states that wait on the climb call it
@@ -194,17 +203,26 @@ class Agent:
 
     def landing_way_out(self, t: float, st: VehicleState, track: tuple[np.ndarray, np.ndarray] | None = None,
                         track_clearance_m: float = 0.0) -> np.ndarray | None:
-        """:func:`landing_escape` for this UAV now: its peers' columns, the target's ``track``
-        and what the rangefinder sees below (the descent is the autopilot's, which no guard
-        filters)."""
+        """The level world velocity (m/s) to fly before the descent, None once it may start.
+        The descent is the autopilot's, which no guard filters: out of the columns of
+        :func:`landing_escape` (the peers', the target's ``track``, an object the rangefinder
+        sees below) at the guard's push speed, then to a stop (zero) over clear ground, since
+        LAND comes down where the vehicle stops, not where it is sent."""
         sep = self.cfg.separation
         peers = [q.p_W for q in self.peers.predictions(t)] if sep.enabled else []
-        return landing_escape(st.p_W, st.yaw, peers, sep.guard_distance_m, track, track_clearance_m,
+        away = landing_escape(st.p_W, st.yaw, peers, sep.guard_distance_m, track, track_clearance_m,
                               self._ground_below(t, st))
+        if away is not None:
+            self._braking_since = None
+            return sep.max_push_mps * away
+        if self._braking_since is None:
+            self._braking_since = t
+        if math.hypot(st.v_W[0], st.v_W[1]) > _STOPPED_MPS and t - self._braking_since < _BRAKE_S:
+            return np.zeros(3)
+        return None
 
-    def move_level(self, t: float, st: VehicleState, away_W: np.ndarray) -> None:
-        """Level, at the guard's push speed, along the world direction ``away_W``."""
-        v = self.cfg.separation.max_push_mps * away_W
+    def move_level(self, t: float, st: VehicleState, v: np.ndarray) -> None:
+        """Fly the level world velocity ``v`` (m/s; its vertical part is ignored)."""
         c, s = math.cos(st.yaw), math.sin(st.yaw)
         self.send(BodyVelocityCommand(t, np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1], 0.0]), 0.0))
 

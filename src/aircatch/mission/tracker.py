@@ -226,13 +226,13 @@ class TrackerAgent(Agent):
 
     def _land(self, t, st, view) -> None:
         if not self._landing:
-            away = self.landing_way_out(t, st, self._target_track, self.tc.landing_track_clearance_m)
-            if away is None or t - self.state_since > self.tc.clear_landing_timeout_s:
+            v_out = self.landing_way_out(t, st, self._target_track, self.tc.landing_track_clearance_m)
+            if v_out is None or t - self.state_since > self.tc.clear_landing_timeout_s:
                 self.vehicle.land()
                 self._landing = True
             else:
-                # Level, at the guard's push speed, until the way down is clear.
-                self.move_level(t, st, away)
+                # Level out of the way, then to a stop, before the descent.
+                self.move_level(t, st, v_out)
             return
         if self.vehicle.mode() == FlightMode.LANDED:
             self.set_state(t, TrackerState.DONE)
