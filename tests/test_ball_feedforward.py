@@ -109,6 +109,29 @@ def test_asked_twice_in_one_step_the_low_pass_steps_once():
     assert ff.velocity(0.10, v, 0.5, 0.05) == pytest.approx([0.19, 0.0, 0.0])
 
 
+def test_a_fast_low_pass_left_for_a_while_restarts_from_the_slow_one():
+    # The run-in's fast low-pass is not asked while tracking.  Asked again after seconds in
+    # which the ball turned round, it starts from the slow one, not from the velocity it held
+    # when it was left: carried on, the two differed by over 1 m/s and the ball counted as
+    # "not steady" until the fast one had caught up (collaborative trial 0).
+    ff = BallFeedForward()
+    ff.own_state(_state(0.0, [0, 0, 0], [0, 0, 0]))
+    dt, slow, fast = 0.05, 1.0, 0.3
+    t = 0.0
+    for _ in range(100):  # lining up on a ball at 1.5 m/s: both low-passes in use
+        t = round(t + dt, 6)
+        ff.velocity(t, np.array([1.5, 0.0, 0.0]), slow, dt)
+        ff.velocity(t, np.array([1.5, 0.0, 0.0]), fast, dt)
+    for _ in range(100):  # tracking, the slow one alone, as the ball turns round
+        t = round(t + dt, 6)
+        v_slow = ff.velocity(t, np.array([-1.5, 0.0, 0.0]), slow, dt)
+    t = round(t + dt, 6)
+    v_slow = ff.velocity(t, np.array([-1.5, 0.0, 0.0]), slow, dt)
+    v_fast = ff.velocity(t, np.array([-1.5, 0.0, 0.0]), fast, dt)
+    assert v_slow[0] < -1.4
+    assert abs(v_fast[0] - v_slow[0]) < 0.1
+
+
 def test_a_non_finite_own_state_is_refused_by_name():
     ff = BallFeedForward()
     with pytest.raises(InvalidStateError, match="non-finite"):

@@ -36,6 +36,9 @@ _OFFSET_HISTORY_S = 1.0
 # A track of our own unseen this long (s) is started afresh from the world filter's velocity:
 # the odometry-frame filter's own would be coasted from before the gap.
 _RESTART_AFTER_S = 1.0
+# A low-pass last stepped within this many guidance periods is in use (one step, with room for
+# the rounding of the step times).
+_IN_USE_STEPS = 1.5
 
 
 class BallFeedForward:
@@ -107,17 +110,28 @@ class BallFeedForward:
         which is in the peer's frame and cannot be corrected).  The range-wise component of a
         camera's ball velocity carries the lag of the range estimate, which moves with our own
         motion; fed forward raw it closes a loop that makes the vehicle surge back and forth.
-        A time constant not used before starts from the ball's velocity through the slowest
-        one in use."""
+        A time constant not in use (not stepped in the previous step: new, or left while a
+        phase used others) starts afresh from the ball's velocity through the slowest one in
+        use: carried on from where it was left, a fast one came back to the run-in seconds
+        stale, and its difference from the slow one held the ball "not steady" until it had
+        caught up (collaborative trial 0).  Where none is in use it goes on from where it was
+        (from rest the first time)."""
         if self._lp_t.get(tau_s) == t:
             return self._lp[tau_s]
         f = self.odometry_filter
         own = own_view and f.initialised and f.age(t) < _RESTART_AFTER_S
         v = f.estimate(t)[1] if own else np.asarray(v_fallback_W, float)
         a = min(1.0, dt / tau_s)
-        prev = self._lp.get(tau_s)
-        if prev is None:
-            prev = self._lp[max(self._lp)] if self._lp else np.zeros(3)
+        live = [k for k in self._lp if k != tau_s and self._in_use(k, t, dt)]
+        if self._in_use(tau_s, t, dt) or not live:
+            prev = self._lp.get(tau_s, np.zeros(3))
+        else:
+            prev = self._lp[max(live)]
         self._lp[tau_s] = (1 - a) * prev + a * v
         self._lp_t[tau_s] = t
         return self._lp[tau_s]
+
+    def _in_use(self, tau_s: float, t: float, dt: float) -> bool:
+        """Was the low-pass of ``tau_s`` stepped at ``t`` or in the step before it?"""
+        last = self._lp_t.get(tau_s)
+        return last is not None and t - last <= _IN_USE_STEPS * dt
