@@ -111,6 +111,24 @@ def test_position_target_is_reached_and_land_disarms(make_scenario):
     assert len(touchdown) == 1 and touchdown[0].subject == "grabber"
 
 
+@pytest.mark.parametrize("moving", [False, True])
+def test_land_comes_down_where_it_was_engaged_in_gusty_wind(make_scenario, moving):
+    """LAND holds its place horizontally, as ArduCopter's and PX4's do, rather than zero
+    velocity only, which in a 5 m/s wind with gusts drifted up to 0.2 m in a 6 m descent and,
+    sent at 1.5 m/s, ran on 0.8-0.9 m.  From 1.5 m/s it comes down at its stopping point (the
+    jerk-limited stop runs on about 0.3 m).  With a true estimate, so that what is measured is
+    the autopilot: an EKF's own drift moves the vehicle with it in any mode."""
+    sim, g = _airborne(make_scenario(wind={"mean_speed_mps": 5.0, "direction_deg": 60.0}, seed=0), altitude=6.0)
+    if moving:
+        sim.run_for(3.0, _stream(g, [1.5, 0.0, 0.0]))
+    engaged = np.array(sim.world.body_state("grabber").p)
+    g.land()
+    sim.run_for(20.0)
+    assert g.mode() == FlightMode.LANDED
+    drift = math.hypot(*(np.array(sim.world.body_state("grabber").p) - engaged)[:2])
+    assert drift < (0.4 if moving else 0.1), drift
+
+
 def test_with_a_gnss_estimate_land_disarms_soon_after_touchdown_and_not_before(make_scenario):
     """The land detector keys on the throttle at its lower limit, as ArduCopter's does: the
     estimate's vertical velocity wandering on the ground must not keep the motors running (a

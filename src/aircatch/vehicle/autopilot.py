@@ -99,11 +99,20 @@ class Autopilot:
             self._yaw_target = yaw
             self.mode = FlightMode.HOLD
 
-    def land(self) -> None:
+    def land(self, p=None, v=None) -> None:
+        """Descend at ``land_speed_mps`` and disarm on touchdown.  Horizontally LAND holds the
+        place where it was engaged, as ArduCopter's (mode_land.cpp runs the position controller
+        from its stopping point) and PX4's do, so that wind and the velocity estimate's error do
+        not drift the descent: the stopping point of the estimated position ``p`` and velocity
+        ``v`` at the horizontal acceleration limit.  Without them it holds zero horizontal
+        velocity only."""
         if self._flying() or self.mode == FlightMode.TAKEOFF:
             self.mode = FlightMode.LAND
             self._land_timer = 0.0
             self._p_target = None
+            if p is not None and v is not None:
+                k = math.hypot(v[0], v[1]) / (2.0 * self.cfg.accel_xy_max_mps2)
+                self._p_target = (float(p[0] + k * v[0]), float(p[1] + k * v[1]), float(p[2]))
 
     def _flying(self) -> bool:
         return self.mode in (FlightMode.TAKEOFF, FlightMode.GUIDED_VELOCITY,
@@ -145,7 +154,9 @@ class Autopilot:
             climb = min(self.cfg.takeoff_speed_mps, self.cfg.pos_z_p * (pt[2] - p[2]))
             target = ControlTarget((0.0, 0.0, climb), self._yaw_target, (pt[0], pt[1], p[2]))
         elif mode is _LAND:
-            target = ControlTarget((0.0, 0.0, -self.cfg.land_speed_mps), self._yaw_target)
+            pt = self._p_target
+            target = ControlTarget((0.0, 0.0, -self.cfg.land_speed_mps), self._yaw_target,
+                                   None if pt is None else (pt[0], pt[1], p[2]))
             thrusts = self.ctrl.update(target, p, v, R, omega)
             if (abs(v[2]) < _LAND_VEL_Z_MAX_MPS
                     and thrusts[0] + thrusts[1] + thrusts[2] + thrusts[3] < self._land_thrust_n):

@@ -93,7 +93,7 @@ class SimVehicle(Vehicle):
         self.autopilot.hold(self._est[0], self._yaw())
 
     def land(self) -> None:
-        self.autopilot.land()
+        self.autopilot.land(self._est[0], self._est[1])
 
     def wind_estimate(self) -> np.ndarray | None:
         return self._wind.estimate()
