@@ -586,3 +586,23 @@ def test_the_grabber_comes_to_a_stop_before_its_descent(make_scenario, slows_dow
         assert not veh.landed_called
         _run(agent, veh, due + 0.95, due + 1.05)
     assert veh.landed_called
+
+
+def test_a_peers_report_disputes_what_the_grabber_sees_while_it_sees_it(make_scenario):
+    # A red ball on a pole 3.5 m ahead, the tracker's reports putting the ball 8 m to the side:
+    # while its own cameras see something the grabber does not fuse the reports, but they still
+    # dispute what it sees, and after the check's patience its track is refuted as a decoy.
+    # Dropped (only the last report before the sighting counted, fresh for a second), the
+    # dispute never lasted that long, and the grabber lined up on the decoy and ran its ring
+    # into the pole (collaborative_decoys 16).
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: False, wait=False)
+    t = _run(agent, veh, 0.0, 3.0)
+    assert agent.state == GrabberState.TRACK and agent.perception.refuted == 0
+    seq = 0
+    while t < 6.0:
+        seq += 1
+        bus.send(t, "tracker", BallReport(t, "tracker", np.array([3.5, 8.0, 6.0]), np.zeros(3), np.eye(3) * 0.05, seq))
+        t = _run(agent, veh, t, t + 0.25)
+    assert agent.perception.refuted >= 1
+    # The world estimate is not the decoy's: the reports' ball is the one flown to.
+    assert np.linalg.norm(agent.perception.world.estimate(t)[0][:2] - [3.5, 8.0]) < 1.0

@@ -125,6 +125,9 @@ class GrabberAgent(Agent):
         self._ball_due_t = math.inf
         self._aligned_since: float | None = None
         self._seen_body_t = -math.inf
+        # Tracks perception has refuted as decoys, and when this agent saw the last of them (s).
+        self._refutations = 0
+        self._refuted_at = -math.inf
         self._t_start = 0.0
         self._egress_v0 = 0.0
         self._v_target = np.zeros(3)
@@ -146,8 +149,11 @@ class GrabberAgent(Agent):
         # While its own cameras see the ball, the grabber flies on them alone: the tracker's
         # report comes from 8 m away and through the tracker's own position error (decimetres
         # with GNSS), and fused in, it drags the estimate the terminal phase feeds forward.
-        if isinstance(msg, BallReport) and not self._own_view(t):
-            self.perception.ingest_report(msg, t, self.mc.stale_report_s)
+        # It still goes to the decoy dispute, which needs it then most: dropped, the dispute of
+        # a ball on a pole outlived the last report by under the check's patience, and the
+        # grabber lined up on the decoy and ran its ring into the pole (collaborative_decoys 16).
+        if isinstance(msg, BallReport):
+            self.perception.ingest_report(msg, t, self.mc.stale_report_s, fuse=not self._own_view(t))
 
     @property
     def done(self) -> bool:
@@ -664,8 +670,15 @@ class GrabberAgent(Agent):
         return standoff_error(v_ball, bearing, intersect(*legs) or legs[0], self.mc.path_min_speed_mps)
 
     def _own_view(self, t) -> bool:
-        """One of our own cameras has seen the ball within the lost time-out."""
-        return t - max(self._seen_body_t, self._seen_ee_t) < self.mc.lost_timeout_s
+        """One of our own cameras has seen the ball within the lost time-out, and since
+        perception last refuted a track: what they saw until then was a decoy, and the peers'
+        reports are the ball to fly on."""
+        if self.perception.refuted != self._refutations:
+            # Noted here, the first ask after the cameras' frames: the reports of this very
+            # step are the first to be fused.
+            self._refutations, self._refuted_at = self.perception.refuted, t
+        seen = max(self._seen_body_t, self._seen_ee_t)
+        return t - seen < self.mc.lost_timeout_s and seen > self._refuted_at
 
     @staticmethod
     def _heading_speed(st, v_W: np.ndarray) -> float:

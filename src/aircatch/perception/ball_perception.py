@@ -191,7 +191,8 @@ class BallPerception:
 
     def _refuted_by_peer(self, obs: CameraObservation, track: BallTrack, est: BallEstimate) -> bool:
         """A track disputed by the peers' reports for the hanging check's patience is a decoy;
-        the world filter, kept from its sightings, holds the peers' ball and stays."""
+        the world filter, kept from its sightings, stays where it holds the peers' ball, and
+        starts afresh where it holds only our own (the decoy's before the dispute began)."""
         tid, since = self._disputed.get(obs.camera, (None, obs.t))
         if tid != track.track_id:
             since = obs.t
@@ -200,12 +201,15 @@ class BallPerception:
             return False
         del self._disputed[obs.camera]
         self._remember_decoy(obs, est)
+        if self.world.frame == OWN_FRAME:
+            self.world = BallWorldFilter()
         return True
 
-    def ingest_report(self, report: BallReport, now: float, stale_s: float) -> bool:
+    def ingest_report(self, report: BallReport, now: float, stale_s: float, fuse: bool = True) -> bool:
         """Take another UAV's report unless it is stale or out of sequence (replayed): it is the
-        peers' word for the dispute of a decoy, and fused into the world filter unless this UAV
-        has seen the ball itself within ``_OWN_SIGHTING_FRESH_S``."""
+        peers' word for the dispute of a decoy, always, and fused into the world filter if
+        ``fuse`` (the agent's policy) and this UAV has not seen the ball itself within
+        ``_OWN_SIGHTING_FRESH_S``."""
         if now - report.t > stale_s or report.seq <= self._last_seq.get(report.sender, -1):
             self.reports_rejected += 1
             return False
@@ -213,7 +217,7 @@ class BallPerception:
         if self._peer_report is None or report.t >= self._peer_report.t:
             self._peer_report = report
         w = self.world
-        if not (w.frame == OWN_FRAME and w.age(now) < _OWN_SIGHTING_FRESH_S):
+        if fuse and not (w.frame == OWN_FRAME and w.age(now) < _OWN_SIGHTING_FRESH_S):
             w.update(report.t, report.p_W, report.cov_p, report.v_W, None, frame=report.sender)
         self.reports_used += 1
         return True
