@@ -141,6 +141,26 @@ def test_a_red_ball_the_peers_place_elsewhere_is_refuted_and_the_world_filter_ke
     assert np.linalg.norm(per.world.estimate(t)[0] - ball) < 0.1
 
 
+def test_a_ball_seen_under_its_drone_is_not_refuted_on_a_peers_word():
+    """The ball under the drone the detector finds is the ball: once the drone has been seen
+    with it for the check's half second, a peer's reports 6 m off (the tracker on a decoy, or
+    its estimate behind) no longer dispute it, even close in where the drone has left the frame
+    (collaborative_decoys 2: the grabber refuted the ball it was lining up on eleven times)."""
+    per = BallPerception(BALL_D)
+    ball = np.array([9.0, 3.0, 5.8])
+    drone = ball + np.array([0.0, 0.0, P.hang_length_m])
+    c = _det(0.0, drone)
+    half = 0.5 * K.fx * P.drone_width_m / drone[0]
+    box = (c.u - half, c.v - half / 3, c.u + half, c.v + half / 3, 0.9)
+    t = 0.0
+    for k in range(int(1.0 / DT)):
+        t = k * DT
+        per.ingest(_obs(t, [_det(t, ball)], [box]))
+    view, t, _ = _fly_with_reports(per, ball, ball + np.array([0.0, 6.0, 0.0]), int(2.0 / DT), t + DT)
+    assert per.refuted == 0 and view.seen and view.fused
+    assert np.linalg.norm(per.world.estimate(t)[0] - ball) < 0.1
+
+
 def test_the_ball_a_peer_places_a_metre_off_is_ours_and_is_fused():
     """Two UAVs' own position errors put the same ball up to a couple of metres apart: that is
     no dispute, and our own sightings pull the filter (ours at 30 Hz, the peer's at 5 Hz)."""

@@ -101,7 +101,8 @@ class Agent:
             obs = cam.observe(t)
             if obs is not None:
                 view = self.perception.ingest(obs)
-                if view.seen:
+                # Only sightings the world filter took: a disputed one may be a decoy's.
+                if view.seen and view.fused:
                     self.ball_ff.observe(obs.t, view.estimate.p_W, view.estimate.cov_W, self.perception.world)
         if t + 1e-9 >= self._next_guidance:
             if t - self._next_guidance > self.dt:

@@ -60,6 +60,8 @@ class CameraView:
     drone: BallTrack | None = None
     # Axes of the level virtual camera the tracks live in (see BallPerception).
     R_WV: np.ndarray | None = None
+    # This frame's sighting went into the world filter (not refuted, not disputed by a peer).
+    fused: bool = False
 
     @property
     def seen(self) -> bool:
@@ -128,6 +130,7 @@ class BallPerception:
                 if d is not None]
         track = tracker.step(obs.t, dets, turn)
         est = None
+        fused = False
         if track is not None and track.state in (TrackState.CONFIRMED, TrackState.COASTING) \
                 and track.d >= self.min_track_px:
             try:
@@ -139,13 +142,14 @@ class BallPerception:
             if est is not None and track.state == TrackState.CONFIRMED:
                 if self._refuted(obs, track, est, drone, R_VC):
                     track = est = None
-                elif self._disputed_by_peer(obs.t, est):
+                elif not self._hanging[obs.camera].verified(track.track_id) and self._disputed_by_peer(obs.t, est):
                     if self._refuted_by_peer(obs, track, est):
                         track = est = None
                 else:
                     self._disputed.pop(obs.camera, None)
                     self.world.update(obs.t, est.p_W, est.cov_W + _POSE_NOISE)
-        view = CameraView(obs, track, est, drone, R_WV)
+                    fused = True
+        view = CameraView(obs, track, est, drone, R_WV, fused)
         self._views[obs.camera] = view
         return view
 

@@ -56,6 +56,11 @@ class HangingParams:
     size_ratio: float = 2.0
     # Decoys remembered, at most (the oldest is forgotten first).
     max_decoys: int = 8
+    # Seconds of "the drone is there" that verify a track as the ball: from then on another
+    # UAV's report that puts the ball elsewhere does not refute it (the peer is on a decoy or
+    # behind with its estimate; collaborative_decoys 2: the grabber, close in on the ball,
+    # refuted it eleven times on the tracker's word).
+    verify_after_s: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -115,6 +120,7 @@ class HangingCheck:
         self.params = params or HangingParams()
         self._track_id: int | None = None
         self._missing_s = 0.0
+        self._found_s = 0.0
         self._t: float | None = None
 
     def update(self, t: float, track_id: int, K: CameraIntrinsics, p_ball_V: np.ndarray, R_VC: np.ndarray,
@@ -128,9 +134,10 @@ class HangingCheck:
         dt = dt if 0.0 < dt <= _MAX_FRAME_GAP_S else 0.0
         self._t = t
         if track_id != self._track_id:
-            self._track_id, self._missing_s = track_id, 0.0
+            self._track_id, self._missing_s, self._found_s = track_id, 0.0, 0.0
         if drone_found:
             self._missing_s = 0.0
+            self._found_s += dt
             return False
         # Up is -y in the level virtual camera; the detector sees the real camera's image.
         up_V = np.array([0.0, -1.0, 0.0])
@@ -139,5 +146,10 @@ class HangingCheck:
             self._missing_s += dt
         return self._missing_s >= p.refute_after_s
 
+    def verified(self, track_id: int) -> bool:
+        """Has a drone been tracked with the track ``track_id`` for ``verify_after_s``?  The
+        cascade keeps only the ball under a drone it finds, so that track is the ball."""
+        return track_id == self._track_id and self._found_s >= self.params.verify_after_s
+
     def reset(self) -> None:
-        self._track_id, self._missing_s = None, 0.0
+        self._track_id, self._missing_s, self._found_s = None, 0.0, 0.0
