@@ -143,6 +143,25 @@ def test_waits_for_a_report_then_flies_to_it_and_tracks(make_scenario, in_air):
     assert agent.state == GrabberState.TRACK
 
 
+def test_a_ball_seen_far_off_is_flown_to_in_transit_and_tracked_once_near(make_scenario):
+    """The body camera sees the ball 20 m out: the transit flies on towards it (position
+    set-points at the autopilot's speed, aimed at our own sighting of it), and eq. 3 takes over
+    inside the hand-over range; handed over at first sight, eq. 3 closed at 1-2 m/s."""
+    # 20 m away until 2 s, then closing at 4 m/s.
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: False,
+                               r_body=lambda t: 20.0 - 4.0 * max(t - 2.0, 0.0), wait=False)
+    t = _run(agent, veh, 0.0, 1.0)
+    assert agent.state == GrabberState.TRANSIT
+    t = _run(agent, veh, t, 2.0)
+    assert agent.state == GrabberState.TRANSIT and not veh.commands
+    goal = veh.positions[-1].p_W
+    assert goal[0] == pytest.approx(20.0 - 5.5, abs=0.5)  # the stand-off short of what it sees
+    t = _run(agent, veh, t, 4.5)  # 10 m
+    assert agent.state == GrabberState.TRANSIT
+    _run(agent, veh, t, 5.5)  # 6 m
+    assert agent.state == GrabberState.TRACK
+
+
 def test_a_transit_onto_a_ball_coming_its_way_brakes_on_the_guards_curve(make_scenario):
     """Flying to the stand-off at 5 m/s with the ball coming the other way at 2 m/s, 9 m apart:
     the position set-point would be met at 7 m/s of closing (collaborative trial 181).  The
@@ -374,6 +393,22 @@ def test_no_run_in_on_a_ball_flying_away_from_the_ring_until_it_comes_back(make_
     _run(agent, veh, t, 13.0)
     start = next(t for t, s in agent.log if s.startswith("approach"))
     assert 9.0 < start < 13.0
+
+
+def test_a_run_in_from_behind_goes_ahead_when_the_lines_far_end_is_far(make_scenario):
+    # The same ball receding at 0.8 m/s, on a line whose ends the grabber has seen it turn at
+    # (40 m ahead and 10 m behind): the end ahead is a minute away, the run-in starts at once
+    # instead of after the turn.
+    def r(t):
+        return 2.8 + 0.8 * min(max(t - 6.0, 0.0), 3.0) - 0.5 * max(t - 9.0, 0.0)
+
+    agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: t < 8.0, ee_visible=lambda t: t > 7.5,
+                             r_body=r, r_ee=r, wait=False)
+    for x, vx in [(-5.0, -1.0), (-10.0, -0.6), (-5.0, 1.0), (40.0, 0.6), (30.0, -1.0), (5.0, 1.0)]:
+        agent.course.update(np.array([x, 0.0, 6.0]), np.array([vx, 0.0, 0.0]))
+    assert agent.course.distance_to_turn(np.array([5.0, 0.0]), np.array([0.8, 0.0])) == pytest.approx(35.0)
+    _run(agent, veh, 0.0, 9.0)
+    assert "approach" in _states(agent)
 
 
 @pytest.mark.parametrize("wind, lines_up", [(None, True), ((-6.0, 0.0, 0.0), True), ((0.0, -6.0, 0.0), False),

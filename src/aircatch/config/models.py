@@ -611,6 +611,11 @@ class GrabberMissionConfig(StrictModel):
     initial_guess_m: Vec3 | None = None
     # Stand-off behind the ball while tracking with the body camera (m): eq. 3's r_des.
     track_range_m: Pos = 3.5
+    # The transit flies on (position set-points at the autopilot's speed, the world estimate
+    # now of our own sightings) while the body camera sees the ball further than this (m), and
+    # hands over to tracking inside it.  Handed over at first sight, 20 m out, eq. 3 closed
+    # at 1-2 m/s (its gain and max_forward_mps) where the transit flies 5 m/s.
+    transit_handover_m: Pos = 8.0
     # A ball seen closer than this to the body camera while tracking (m) is coming in faster
     # than the stand-off's range loop backs away (a target turning round at its line's end):
     # the grabber backs off before it reaches the arm or the propellers.
@@ -649,6 +654,11 @@ class GrabberMissionConfig(StrictModel):
     # the ring when it turns.  From the wake the grabber holds the line and goes in once the
     # ball has turned round and is coming back.
     max_receding_mps: NonNeg = 0.3
+    # Unless the ball flies along a line whose end ahead is known (where it turned round
+    # before, perception/line_course.py) and that it will not reach for this long (s) at its
+    # speed: the run-in's 2-3 s, and the slowing before the end (v / 2a: a second from 2 m/s
+    # at the pattern's 1 m/s^2), with a second to spare.
+    receding_turn_clear_s: Pos = 4.5
     # Nor while the ball's fast and slow velocities (terminal_velocity_filter_s and
     # ball_velocity_filter_s) differ by more than this (m/s): the ball is speeding up or
     # slowing down (out of or into a turn-round), and the run-in's fed-forward velocity lags

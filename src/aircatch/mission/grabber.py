@@ -29,6 +29,7 @@ from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, Posit
 from aircatch.mission.agent import Agent, image_target
 from aircatch.mission.separation import PeerPrediction
 from aircatch.perception.ball_world_filter import OWN_FRAME
+from aircatch.perception.line_course import LineCourse
 from aircatch.sensors.camera_pose import EE_CAMERA_AHEAD_OF_BASE_M
 from aircatch.vehicle.interface import FlightMode
 
@@ -113,6 +114,9 @@ class GrabberAgent(Agent):
         self.initial_guess = None if initial_guess_W is None else np.asarray(initial_guess_W, float)
         self.wait_for_report = wait_for_report
         self.switch = TargetSwitch()
+        # The ball's line and its ends, where it turned round before: a ball receding from the
+        # ring may be run in on while the end ahead is far enough.
+        self.course = LineCourse()
         self.attempts = 0
         self.outcome: GrabberOutcome | None = None
         self.capture_t: float | None = None
@@ -188,6 +192,9 @@ class GrabberAgent(Agent):
             self.set_state(t, GrabberState.WAIT if self.wait_for_report else GrabberState.TAKEOFF)
         st = self.vehicle.state()
         body, ee = self.perception.view(self.body_cam), self.perception.view(self.ee_cam)
+        est = self._fresh_estimate(t)
+        if est is not None:
+            self.course.update(est[0], est[1])
         if body is not None and body.seen:
             self._seen_body_t = t
         if ee is not None and ee.seen:
@@ -270,7 +277,7 @@ class GrabberAgent(Agent):
             self.set_state(t, GrabberState.TRANSIT)
 
     def _transit(self, t, st, body, ee) -> None:
-        if body is not None and (body.seen or body.drone_seen):
+        if body is not None and (body.seen or body.drone_seen) and not self._far_in_view(body):
             self.set_state(t, GrabberState.TRACK, "ball in view" if body.seen else "drone in view")
             return
         est = self._fresh_estimate(t)
@@ -298,6 +305,11 @@ class GrabberAgent(Agent):
         arrived = horiz <= stand + 0.5 and math.hypot(st.v_W[0], st.v_W[1]) < 0.5
         if arrived and est is None:
             self.set_state(t, GrabberState.SEARCH, "at the expected spot, nothing in view")
+
+    def _far_in_view(self, body) -> bool:
+        """The body camera sees the ball beyond the transit's hand-over range: the transit
+        flies on, towards our own sightings of it."""
+        return body.seen and body.estimate.range_m > self.mc.transit_handover_m
 
     def _last_known_place(self, t: float) -> np.ndarray:
         """Where the world estimate puts the ball now, carried on at its last velocity for no
@@ -642,12 +654,25 @@ class GrabberAgent(Agent):
                                              self._own_view(t))
 
     def _ball_steady_or_coming(self, t, st) -> bool:
-        """The ball flies a steady course that does not take it away from the ring: a run-in
-        may start (config ``max_receding_mps``, ``steady_ball_mps``)."""
+        """The ball flies a steady course that does not take it away from the ring, or away
+        from it along a line whose end ahead it will not reach before the run-in is done: a
+        run-in may start (config ``max_receding_mps``, ``receding_turn_clear_s``,
+        ``steady_ball_mps``)."""
         v_slow = self._ball_velocity(t)
         v_fast = self._ball_velocity(t, self.mc.terminal_velocity_filter_s)
-        return self._heading_speed(st, v_slow) <= self.mc.max_receding_mps and \
-            math.hypot(*(v_fast - v_slow)[:2]) <= self.mc.steady_ball_mps
+        if self._heading_speed(st, v_slow) > self.mc.max_receding_mps and not self._turn_far(t, v_slow):
+            return False
+        return math.hypot(*(v_fast - v_slow)[:2]) <= self.mc.steady_ball_mps
+
+    def _turn_far(self, t, v_ball: np.ndarray) -> bool:
+        """The ball flies along a line whose end ahead is known and at least
+        ``receding_turn_clear_s`` away at its speed (perception/line_course.py)."""
+        est = self._fresh_estimate(t)
+        if est is None:
+            return False
+        to_go = self.course.distance_to_turn(est[0], v_ball)
+        speed = math.hypot(v_ball[0], v_ball[1])
+        return to_go is not None and to_go >= speed * self.mc.receding_turn_clear_s
 
     def _path_error(self, t, st, v_ball: np.ndarray) -> float | None:
         """How far round the ball the stand-off still has to circle (rad), or None where it may
