@@ -603,23 +603,31 @@ def _egress_until_landing(make_scenario, v_W=(0.0, 0.0, 0.0), moving_from=0.0, u
 def test_the_grabber_comes_to_a_stop_before_its_descent(make_scenario, slows_down):
     # LAND comes down where the autopilot stops, not where it is sent: sent at the egress's
     # 1.4 m/s, the grabber braked 0.7 m on, onto a roof its rangefinder had not yet seen
-    # (collaborative_decoys 43).  Over clear ground it flies level to a stop first and lands once
-    # slow, or after the second a stop takes where its speed estimate stays high.
+    # (collaborative_decoys 43).  Over clear ground it first brakes level, on a ramp of the
+    # egress's gentle deceleration (a stop at once pitched it up 27 deg and overshot to 1.6 m/s
+    # backwards: collaborative_decoys 65), and lands once slow, or a second after the ramp
+    # where its speed estimate stays high.
     due, _, _ = _egress_until_landing(make_scenario)
     assert due is not None  # hovering, it lands as soon as the egress is over
+    ramp_s = 1.4 / 0.5  # the egress's deceleration, egress_decel_mps2
     landed, agent, veh = _egress_until_landing(make_scenario, [1.4, 0.0, 0.0], moving_from=due - 0.5,
-                                               until=due + 0.8)
+                                               until=due + ramp_s - 0.1)
     assert landed is None
-    flown = {c.t: c for c in veh.commands if c.t >= due}  # the last set-point of each step
-    assert flown and all(np.array_equal(c.v_B, np.zeros(3)) and c.yaw_rate == 0.0 for c in flown.values())
-    t = due + 0.8
+    flown = [c for c in {c.t: c for c in veh.commands if c.t >= due}.values()]  # last set-point per step
+    speeds = [c.v_B[0] for c in flown]
+    assert all(c.v_B[2] == 0.0 and c.yaw_rate == 0.0 and abs(c.v_B[1]) < 1e-9 for c in flown)
+    assert speeds[0] == pytest.approx(1.4, abs=0.05) and speeds[-1] < 0.1
+    assert all(b <= a for a, b in zip(speeds, speeds[1:]))
+    t = due + ramp_s + 0.1
+    _run(agent, veh, due + ramp_s - 0.1, t)
+    assert not veh.landed_called
     if slows_down:
         veh.v = np.array([0.1, 0.05, 0.0])
         _run(agent, veh, t, t + 0.06)  # the next guidance step
     else:
-        _run(agent, veh, t, due + 0.95)
+        _run(agent, veh, t, due + ramp_s + 0.9)
         assert not veh.landed_called
-        _run(agent, veh, due + 0.95, due + 1.05)
+        _run(agent, veh, due + ramp_s + 0.9, due + ramp_s + 1.1)
     assert veh.landed_called
 
 

@@ -47,11 +47,11 @@ _OBJECT_BELOW_M = 1.5
 # The ground seen below for this long (s) before the way down counts as clear: at the landing
 # escape's 1.5 m/s, the propellers' reach past the roof's edge.
 _GROUND_SEEN_S = 0.5
-# The landing's descent starts once the UAV is this slow (m/s) or has braked this long (s).  Sent
-# LAND at the egress's 1.4 m/s, the grabber braked 0.7 m on, onto the roof that its rangefinder
-# had not yet seen (collaborative_decoys 43).  From 0.25 m/s the autopilot stops within 0.1 m;
-# from the guard's 1.5 m/s push it stops in under a second (4 m/s^2, 5 m/s^3 of jerk), which also
-# bounds the wait where the velocity estimate is noisier than that speed (the degraded preset).
+# The landing's descent starts once the UAV, its braking ramp done, is this slow (m/s), or this
+# long (s) after the ramp.  Sent LAND at the egress's 1.4 m/s, the grabber braked 0.7 m on, onto
+# the roof that its rangefinder had not yet seen (collaborative_decoys 43).  From 0.25 m/s the
+# autopilot stops within 0.1 m; a second after the ramp it has settled, which also bounds the
+# wait where the velocity estimate is noisier than that speed (the degraded preset).
 _STOPPED_MPS = 0.25
 _BRAKE_S = 1.0
 
@@ -86,8 +86,9 @@ class Agent:
         self._take_off_sent = False
         # Since when the rangefinder has seen the ground below (s; None: a roof or a box now).
         self._ground_seen_since: float | None = -math.inf
-        # Since when the landing has braked over clear ground (s; None: not yet).
-        self._braking_since: float | None = None
+        # When the landing began to brake over clear ground (s) and the level velocity it braked
+        # from (m/s, world); None: not yet.
+        self._braking: tuple[float, np.ndarray] | None = None
 
     def take_off_once(self, altitude_m: float) -> None:
         """Arm and take off, the first time only: the states that wait on the climb call it
@@ -202,23 +203,32 @@ class Agent:
         self.send(BodyVelocityCommand(cmd.t, np.array([c * v_W[0] + s * v_W[1], -s * v_W[0] + c * v_W[1], v_W[2]]),
                                       yaw_rate))
 
-    def landing_way_out(self, t: float, st: VehicleState, track: tuple[np.ndarray, np.ndarray] | None = None,
+    def landing_way_out(self, t: float, st: VehicleState, brake_mps2: float,
+                        track: tuple[np.ndarray, np.ndarray] | None = None,
                         track_clearance_m: float = 0.0) -> np.ndarray | None:
         """The level world velocity (m/s) to fly before the descent, None once it may start.
         The descent is the autopilot's, which no guard filters: out of the columns of
         :func:`landing_escape` (the peers', the target's ``track``, an object the rangefinder
-        sees below) at the guard's push speed, then to a stop (zero) over clear ground, since
-        LAND comes down where the vehicle stops, not where it is sent."""
+        sees below) at the guard's push speed, then to a stop over clear ground, since LAND
+        comes down where the vehicle stops, not where it is sent.  The stop is a ramp of
+        ``brake_mps2``: told to stop at once from the target's 1.4 m/s, the grabber pitched up
+        27 deg, its velocity loop overshot to 1.6 m/s backwards, and it came down on the roof
+        it had just left (collaborative_decoys 65)."""
         sep = self.cfg.separation
         peers = [q.p_W for q in self.peers.predictions(t)] if sep.enabled else []
         away = landing_escape(st.p_W, st.yaw, peers, sep.guard_distance_m, track, track_clearance_m,
                               self._ground_below(t, st))
         if away is not None:
-            self._braking_since = None
+            self._braking = None
             return sep.max_push_mps * away
-        if self._braking_since is None:
-            self._braking_since = t
-        if math.hypot(st.v_W[0], st.v_W[1]) > _STOPPED_MPS and t - self._braking_since < _BRAKE_S:
+        if self._braking is None:
+            self._braking = (t, np.array([st.v_W[0], st.v_W[1], 0.0]))
+        t0, v0 = self._braking
+        speed0 = math.hypot(v0[0], v0[1])
+        left = speed0 - brake_mps2 * (t - t0)
+        if left > 0.0:
+            return v0 * (left / speed0)
+        if math.hypot(st.v_W[0], st.v_W[1]) > _STOPPED_MPS and -left < brake_mps2 * _BRAKE_S:
             return np.zeros(3)
         return None
 

@@ -589,7 +589,7 @@ class GrabberAgent(Agent):
                 # The descent is the autopilot's, which no guard filters: first level out of a
                 # peer's column (collaborative trial 96: the grabber, carried on at the target's
                 # speed, landed 2.0 m beside the tracker coming down over the target).
-                v_out = self.landing_way_out(t, st)
+                v_out = self.landing_way_out(t, st, self.mc.egress_decel_mps2)
                 if v_out is not None and since < down + _CLEAR_LANDING_TIMEOUT_S:
                     self.move_level(t, st, v_out)
                     return

@@ -226,7 +226,8 @@ class TrackerAgent(Agent):
 
     def _land(self, t, st, view) -> None:
         if not self._landing:
-            v_out = self.landing_way_out(t, st, self._target_track, self.tc.landing_track_clearance_m)
+            v_out = self.landing_way_out(t, st, self.cfg.separation.braking_decel_mps2, self._target_track,
+                                         self.tc.landing_track_clearance_m)
             if v_out is None or t - self.state_since > self.tc.clear_landing_timeout_s:
                 self.vehicle.land()
                 self._landing = True
