@@ -143,22 +143,24 @@ def test_waits_for_a_report_then_flies_to_it_and_tracks(make_scenario, in_air):
     assert agent.state == GrabberState.TRACK
 
 
-def test_a_ball_seen_far_off_is_flown_to_in_transit_and_tracked_once_near(make_scenario):
+@pytest.mark.parametrize("closing, handover_m", [(1.5, 8.0 + 1.5 ** 2 / 3.0), (4.0, 8.0 + 4.0 ** 2 / 3.0)])
+def test_a_ball_seen_far_off_is_flown_to_in_transit_and_tracked_once_near(make_scenario, closing, handover_m):
     """The body camera sees the ball 20 m out: the transit flies on towards it (position
     set-points at the autopilot's speed, aimed at our own sighting of it), and eq. 3 takes over
-    inside the hand-over range; handed over at first sight, eq. 3 closed at 1-2 m/s."""
-    # 20 m away until 2 s, then closing at 4 m/s.
+    inside the hand-over range (8 m), or further out where the closing speed needs the room to
+    brake at the guard's 1.5 m/s^2 (moving 3: handed over at 8 m closing at 4-5 m/s, the
+    ball was met inside the minimum range).  Handed over at first sight, eq. 3 closed at
+    1-2 m/s."""
     agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: False,
-                               r_body=lambda t: 20.0 - 4.0 * max(t - 2.0, 0.0), wait=False)
-    t = _run(agent, veh, 0.0, 1.0)
-    assert agent.state == GrabberState.TRANSIT
-    t = _run(agent, veh, t, 2.0)
+                               r_body=lambda t: 20.0 - closing * max(t - 2.0, 0.0), wait=False)
+    t = _run(agent, veh, 0.0, 2.0)
     assert agent.state == GrabberState.TRANSIT and not veh.commands
     goal = veh.positions[-1].p_W
     assert goal[0] == pytest.approx(20.0 - 5.5, abs=0.5)  # the stand-off short of what it sees
-    t = _run(agent, veh, t, 4.5)  # 10 m
+    at = 2.0 + (20.0 - handover_m) / closing  # when the range is the hand-over range
+    t = _run(agent, veh, t, at - 0.5)
     assert agent.state == GrabberState.TRANSIT
-    _run(agent, veh, t, 5.5)  # 6 m
+    _run(agent, veh, t, at + 0.5)
     assert agent.state == GrabberState.TRACK
 
 
