@@ -143,14 +143,11 @@ def test_waits_for_a_report_then_flies_to_it_and_tracks(make_scenario, in_air):
     assert agent.state == GrabberState.TRACK
 
 
-@pytest.mark.parametrize("closing, handover_m", [(1.5, 8.0 + 1.5 ** 2 / 3.0), (4.0, 8.0 + 4.0 ** 2 / 3.0)])
-def test_a_ball_seen_far_off_is_flown_to_in_transit_and_tracked_once_near(make_scenario, closing, handover_m):
+def test_a_ball_seen_far_off_is_flown_to_in_transit_and_tracked_once_near(make_scenario):
     """The body camera sees the ball 20 m out: the transit flies on towards it (position
     set-points at the autopilot's speed, aimed at our own sighting of it), and eq. 3 takes over
-    inside the hand-over range (8 m), or further out where the closing speed needs the room to
-    brake at the guard's 1.5 m/s^2 (moving 3: handed over at 8 m closing at 4-5 m/s, the
-    ball was met inside the minimum range).  Handed over at first sight, eq. 3 closed at
-    1-2 m/s."""
+    inside the hand-over range (8 m).  Handed over at first sight, eq. 3 closed at 1-2 m/s."""
+    closing, handover_m = 1.5, 8.0
     agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: False,
                                r_body=lambda t: 20.0 - closing * max(t - 2.0, 0.0), wait=False)
     t = _run(agent, veh, 0.0, 2.0)

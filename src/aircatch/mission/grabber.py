@@ -307,16 +307,9 @@ class GrabberAgent(Agent):
             self.set_state(t, GrabberState.SEARCH, "at the expected spot, nothing in view")
 
     def _far_in_view(self, body) -> bool:
-        """The body camera sees the ball beyond the transit's hand-over range, and beyond
-        the distance in which the closing speed brakes away at the separation guard's
-        deceleration: the transit flies on, towards our own sightings of it.  Handed over at
-        8 m while closing at 4-5 m/s, eq. 3 met the ball inside the minimum tracking range
-        and knocked it off (moving 3)."""
-        if not body.seen:
-            return False
-        closing = max(-body.estimate.range_rate_mps, 0.0)
-        brake = closing ** 2 / (2.0 * self.cfg.separation.braking_decel_mps2)
-        return body.estimate.range_m > self.mc.transit_handover_m + brake
+        """The body camera sees the ball beyond the transit's hand-over range: the transit
+        flies on, towards our own sightings of it."""
+        return body.seen and body.estimate.range_m > self.mc.transit_handover_m
 
     def _last_known_place(self, t: float) -> np.ndarray:
         """Where the world estimate puts the ball now, carried on at its last velocity for no
