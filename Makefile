@@ -16,8 +16,9 @@ $(STAMP): pyproject.toml setup.py $(wildcard src/aircatch/*/*.pyx src/aircatch/*
 
 install: $(STAMP)
 
-# Trial 1 of the randomised collaborative scenario: one the current mission captures with rendered
-# cameras (at 38.0 s simulated). Not every trial is: of trials 1-3 flown rendered, 2 and 3 end in
+# Trial 1 of the randomised collaborative scenario: one the camera model captures (29.1 s), and that
+# rendered cameras captured at 38.0 s simulated with the mission before the fifteenth round (not
+# flown rendered since). Not every trial is: of trials 1-3 flown rendered, 2 and 3 ended in
 # collisions that the camera model does not see (docs/reproduction.md, Not yet measured).
 demo: $(STAMP)
 	$(BIN)/aircatch run collaborative --seed 1 --camera render --out runs/demo
