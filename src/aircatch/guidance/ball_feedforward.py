@@ -122,11 +122,11 @@ class BallFeedForward:
         own = own_view and f.initialised and f.age(t) < _RESTART_AFTER_S
         v = f.estimate(t)[1] if own else np.asarray(v_fallback_W, float)
         a = min(1.0, dt / tau_s)
-        live = [k for k in self._lp if k != tau_s and self._in_use(k, t, dt)]
-        if self._in_use(tau_s, t, dt) or not live:
-            prev = self._lp.get(tau_s, np.zeros(3))
+        if self._in_use(tau_s, t, dt):
+            prev = self._lp[tau_s]
         else:
-            prev = self._lp[max(live)]
+            live = [k for k in self._lp if k != tau_s and self._in_use(k, t, dt)]
+            prev = self._lp[max(live)] if live else self._lp.get(tau_s, np.zeros(3))
         self._lp[tau_s] = (1 - a) * prev + a * v
         self._lp_t[tau_s] = t
         return self._lp[tau_s]
