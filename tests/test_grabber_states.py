@@ -648,3 +648,29 @@ def test_a_peers_report_disputes_what_the_grabber_sees_while_it_sees_it(make_sce
     assert agent.perception.refuted >= 1
     # The world estimate is not the decoy's: the reports' ball is the one flown to.
     assert np.linalg.norm(agent.perception.world.estimate(t)[0][:2] - [3.5, 8.0]) < 1.0
+
+
+def test_lining_up_closes_the_ring_sideways_at_the_alignment_gain_with_the_heading_turn_included(make_scenario):
+    # A still ball 2.8 m ahead, 0.2 m to the left or to the right.  The ring comes across by
+    # the sideways velocity and by the heading's turn towards the ball (which swings the run-in
+    # line at the ball by the yaw rate times its distance): together, not each, they close the
+    # offset at align_gain.  Each at full gain, the loop swung the ring either side of the ball
+    # in gusts.
+    closing = {}
+    for y in (0.2, -0.2):
+        agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True,
+                                 r_body=lambda t: 2.8, r_ee=lambda t: 2.8, y=lambda t, y=y: y if t > 4.0 else 0.0,
+                                 wait=False, align_settle_s=100.0)
+        _run(agent, veh, 0.0, 8.0)
+        assert _states(agent)[-1] == "align"
+        c = veh.commands[-1]
+        # The heading turns towards the ball and the translation goes its way as well.
+        assert np.sign(c.yaw_rate) == np.sign(c.v_B[1]) == np.sign(y)
+        closing[y] = c.v_B[1] + c.yaw_rate * 2.8
+    assert (closing[0.2] - closing[-0.2]) / 0.4 == pytest.approx(agent.mc.align_gain, rel=0.03)
+
+
+def test_a_heading_gain_above_the_alignment_gain_is_rejected_by_name(make_scenario):
+    with pytest.raises(ScenarioError, match="align_heading_gain"):
+        _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True,
+                 align_gain=1.0, align_heading_gain=1.5)

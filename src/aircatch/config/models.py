@@ -664,8 +664,17 @@ class GrabberMissionConfig(StrictModel):
     # slowing down (out of or into a turn-round), and the run-in's fed-forward velocity lags
     # it; the ring drifts off the line and meets the ball on a claw.
     steady_ball_mps: Pos = 0.3
-    # Gain of the correction across the basket's axis in the terminal phase (1/s).
+    # Gain of the correction across the basket's axis in the terminal phase (1/s): the rate at
+    # which the ring closes on the ball's line, up and sideways alike.
     align_gain: Pos = 1.5
+    # The heading turns the basket towards the ball at this rate (rad/s per rad of bearing
+    # error: eq. 1 in bearing form).  Turning about the centre of mass swings the run-in line
+    # sideways at the ball by the bearing error times the ball's distance, so the heading alone
+    # closes the sideways offset at this rate, and the sideways correction adds only the rest of
+    # align_gain.  Both at full gain, the sideways loop closed at 2.5/s through the autopilot's
+    # velocity response and swung the ring 0.5-0.8 m either side of the ball every 3 s in gusts
+    # (collaborative_windy trial 9: 97 s lining up, a time-out).
+    align_heading_gain: Pos = 1.0
     # Before the run-in, the ring is held this far (m) behind the ball along its axis until it
     # is lined up within the tolerance (m) for the settle time (s).  A looser tolerance starts
     # sooner and misses more: at 10 cm, collaborative trials 0-99 caught 95 against 91 (fewer
@@ -730,6 +739,10 @@ class GrabberMissionConfig(StrictModel):
         if self.align_min_range_m >= self.align_range_m:
             raise ValueError(f"align_min_range_m ({self.align_min_range_m}) must be below align_range_m "
                              f"({self.align_range_m}): the ring is held at the one and backs off inside the other")
+        if self.align_heading_gain > self.align_gain:
+            raise ValueError(f"align_heading_gain ({self.align_heading_gain}) must not exceed align_gain "
+                             f"({self.align_gain}): the heading alone would close the ring sideways faster "
+                             "than it closes up and down")
         if self.approach_abort_across_m <= self.align_tolerance_m:
             raise ValueError(f"approach_abort_across_m ({self.approach_abort_across_m}) must be above "
                              f"align_tolerance_m ({self.align_tolerance_m}): a run-in would be abandoned as it starts")

@@ -567,13 +567,18 @@ class GrabberAgent(Agent):
         ramp = min(1.0, (t - self.state_since) / self.mc.closing_ramp_s)
         speed = self.mc.closing_speed_mps * ramp if closing else \
             self.cfg.guidance.kp_r * (along - self.mc.align_range_m)
-        v_W = v_ball + self.mc.align_gain * across + speed * fwd
+        # Sideways the heading's turn towards the ball closes the offset too (config
+        # ``align_heading_gain``): the translation adds only the rest of the gain.
+        up = np.array([0.0, 0.0, across[2]])
+        v_W = v_ball + self.mc.align_gain * up + (self.mc.align_gain - self.mc.align_heading_gain) * (across - up) \
+            + speed * fwd
         v_H = np.array([c * v_W[0] + s * v_W[1], -s * v_W[0] + c * v_W[1], v_W[2]])
         # Eq. 1 in bearing form keeps the basket facing the ball: the ball's horizontal bearing
         # from the vehicle rather than its pixel column, which the arm's lever arm would distort.
         b = est.p_W - p_WB
         wmax = math.radians(self.cfg.guidance.max_yaw_rate_deg_s)
-        yaw_rate = max(-wmax, min(wmax, math.remainder(math.atan2(b[1], b[0]) - yaw_f, 2 * math.pi)))
+        bearing_err = math.remainder(math.atan2(b[1], b[0]) - yaw_f, 2 * math.pi)
+        yaw_rate = max(-wmax, min(wmax, self.mc.align_heading_gain * bearing_err))
         self.send(BodyVelocityCommand(t, v_H, yaw_rate))
         return float(np.linalg.norm(across)), along, speed
 
