@@ -70,6 +70,21 @@ class RecordingVehicle(Vehicle):
         return self.switch
 
 
+class FlyingVehicle(RecordingVehicle):
+    """A :class:`RecordingVehicle` that flies its velocity commands at once (level, facing +x)
+    when :meth:`fly` is called each tick."""
+
+    def send_body_velocity(self, cmd):
+        super().send_body_velocity(cmd)
+        self.v = np.array(cmd.v_B, float)
+
+    def fly(self, dt):
+        self.p = self.p + self.v * dt
+
+    def lidar_altitude(self):
+        return self.p[2]  # over flat ground at the EKF's origin
+
+
 class ScriptedCamera:
     """Sees the ball at range ``r(t)`` ahead and ``y(t)`` to its left while ``visible(t)``."""
 
@@ -183,6 +198,22 @@ def test_a_transit_onto_a_ball_coming_its_way_brakes_on_the_guards_curve(make_sc
     far[1].state = lambda: moving
     _run(far[0], far[1], 1.0, 1.2)
     assert far[1].positions and not far[1].commands
+
+
+@pytest.mark.parametrize("unseen_speed", [0.0, 2.0])
+def test_a_transit_onto_a_ball_not_yet_seen_brakes_as_if_it_came_its_way(make_scenario, unseen_speed):
+    """Flying at 5 m/s to the operator's guess 8 m ahead with nothing seen or reported: the
+    ball may be coming the other way at the target's speed (moving trial 3: first seen 14 m
+    out at 8.4 m/s of closing).  The transit closes on the guess no faster than the guard's
+    braking curve allows against a ball there coming at ``unseen_ball_speed_mps``."""
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: False, ee_visible=lambda t: False, wait=False,
+                               unseen_ball_speed_mps=unseen_speed)
+    moving = VehicleState(0.0, veh.p.copy(), np.array([5.0, 0.0, 0.0]), np.array([1.0, 0, 0, 0]), np.zeros(3))
+    veh.state = lambda: moving
+    _run(agent, veh, 0.0, 0.2)
+    assert agent.state == GrabberState.TRANSIT and veh.commands
+    allowed = math.sqrt(agent.cfg.separation.braking_decel_mps2 * (8.0 - agent.mc.track_min_range_m))
+    assert veh.commands[-1].v_B[0] <= allowed - unseen_speed + 0.05
 
 
 def test_a_ball_long_out_of_sight_is_looked_for_near_where_it_was_and_at_its_height(make_scenario):
@@ -538,7 +569,8 @@ def test_a_run_in_with_the_ball_drifting_off_its_line_is_abandoned(make_scenario
 def test_after_the_grab_the_grabber_levels_out_of_a_peers_column_before_it_lands(make_scenario):
     # The autopilot's descent is filtered by no guard: with the tracker 1.5 m beside it (coming
     # down over the target, collaborative trial 96), the grabber first moves level away from it.
-    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False)
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False,
+                               land_at_home=False)
     t = _run(agent, veh, 0.0, 10.0)
     assert agent.state == GrabberState.APPROACH
     veh.switch = True
@@ -566,7 +598,8 @@ def test_after_the_grab_the_grabber_does_not_come_down_on_a_roof(make_scenario):
     # The rangefinder sees something 3 m under a grabber 6 m over the EKF's origin: a building's
     # roof (collaborative_decoys: a capture, then a landing on the red roof).  It moves back
     # level until the ground is under it, half a second more, and lands.
-    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False)
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False,
+                               land_at_home=False)
     t = _run(agent, veh, 0.0, 10.0)
     veh.switch = True
     t = _run(agent, veh, t, t + 0.6)
@@ -586,9 +619,10 @@ def test_after_the_grab_the_grabber_does_not_come_down_on_a_roof(make_scenario):
 
 
 def _egress_until_landing(make_scenario, v_W=(0.0, 0.0, 0.0), moving_from=0.0, until=40.0):
-    """A grabber after its grab, its vehicle moving at ``v_W`` from ``moving_from`` (s): when LAND
-    was sent (None: not by ``until``), the agent and the vehicle."""
-    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False)
+    """A grabber after its grab that lands where it stops, its vehicle moving at ``v_W`` from
+    ``moving_from`` (s): when LAND was sent (None: not by ``until``), the agent and the vehicle."""
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False,
+                               land_at_home=False)
     t = _run(agent, veh, 0.0, 10.0)
     veh.switch = True
     while not veh.landed_called and t < until:
@@ -660,7 +694,7 @@ def test_lining_up_closes_the_ring_sideways_at_the_alignment_gain_with_the_headi
     for y in (0.2, -0.2):
         agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True,
                                  r_body=lambda t: 2.8, r_ee=lambda t: 2.8, y=lambda t, y=y: y if t > 4.0 else 0.0,
-                                 wait=False, align_settle_s=100.0)
+                                 wait=False, align_settle_s=100.0, align_integral_gain=0.0)
         _run(agent, veh, 0.0, 8.0)
         assert _states(agent)[-1] == "align"
         c = veh.commands[-1]
@@ -670,7 +704,57 @@ def test_lining_up_closes_the_ring_sideways_at_the_alignment_gain_with_the_headi
     assert (closing[0.2] - closing[-0.2]) / 0.4 == pytest.approx(agent.mc.align_gain, rel=0.03)
 
 
+def test_an_offset_the_proportional_correction_leaves_is_integrated_up_to_its_cap(make_scenario):
+    # The ball stays 0.2 m to the left whatever the grabber commands (the scripted vehicle does
+    # not move: as a fed-forward velocity error the run-in cannot see would hold it): the
+    # sideways command grows by the integral term, align_integral_gain times the offset per
+    # second, until that term reaches align_integral_max_mps, and no further.
+    agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True,
+                             r_body=lambda t: 2.8, r_ee=lambda t: 2.8, y=lambda t: 0.2 if t > 4.0 else 0.0,
+                             wait=False, align_settle_s=100.0)
+    mc = agent.mc
+
+    def sideways_at(t):
+        return [c.v_B[1] for c in veh.commands if abs(c.t - t) < 1e-6][-1]
+
+    t = _run(agent, veh, 0.0, 5.0)
+    assert agent.state == GrabberState.ALIGN
+    _run(agent, veh, t, 30.0)
+    # A second and a half after the offset appeared, the fed-forward velocity has settled.
+    assert sideways_at(6.5) - sideways_at(5.5) == pytest.approx(mc.align_integral_gain * 0.2, rel=0.1)
+    proportional = (mc.align_gain - mc.align_heading_gain) * 0.2
+    assert sideways_at(29.0) == pytest.approx(proportional + mc.align_integral_max_mps, abs=0.01)
+    assert sideways_at(29.9) == pytest.approx(sideways_at(20.0), abs=1e-3)
+
+
 def test_a_heading_gain_above_the_alignment_gain_is_rejected_by_name(make_scenario):
     with pytest.raises(ScenarioError, match="align_heading_gain"):
         _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True,
                  align_gain=1.0, align_heading_gain=1.5)
+
+
+def test_after_the_grab_the_grabber_flies_back_gently_and_lands_where_it_took_off(make_scenario):
+    # Landed where it had stopped, the grabber's legs came down on a roof's edge its downward
+    # rangefinder had not seen (collaborative_decoys).  The spot it took off from is clear: it
+    # flies back over it, level, the ball in its basket (at most return_speed_mps, its command
+    # changing at no more than the egress's braking), and lands there.
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False)
+    flying = FlyingVehicle()
+    flying.__dict__.update(veh.__dict__)
+    agent.vehicle = flying
+    t = _run(agent, flying, 0.0, 10.0)
+    assert agent.state == GrabberState.APPROACH
+    home = agent.home.copy()
+    flying.p = home + np.array([12.0, -9.0, 0.0])  # where the capture took it
+    flying.switch = True
+    start = len(flying.commands)
+    while not flying.landed_called and t < 80.0:
+        t = _run(agent, flying, t, t + 0.01, before=lambda tt: None if flying.landed_called else flying.fly(0.01))
+    assert flying.landed_called
+    assert np.hypot(*(flying.p - home)[:2]) < 1.0
+    mc = agent.mc
+    # The last command of each tick is the one flown; the return's are level.
+    back = [c for c in {c.t: c for c in flying.commands[start:]}.values() if c.v_B[2] == 0.0]
+    assert max(np.hypot(c.v_B[0], c.v_B[1]) for c in back) <= mc.return_speed_mps + 1e-6
+    steps = [np.hypot(*(b.v_B - a.v_B)[:2]) for a, b in zip(back, back[1:]) if b.t > a.t]
+    assert max(steps) <= mc.egress_decel_mps2 * agent.dt + 1e-6

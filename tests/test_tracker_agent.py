@@ -10,7 +10,7 @@ from aircatch.messages import BallDetection, CameraObservation, GrabReport
 from aircatch.mission.comms import MessageBus
 from aircatch.mission.tracker import TrackerAgent, TrackerState
 from aircatch.vehicle.interface import FlightMode
-from test_grabber_states import KNOW, K, R_BC_FORWARD, RecordingVehicle
+from test_grabber_states import KNOW, K, R_BC_FORWARD, FlyingVehicle, RecordingVehicle
 
 
 class LowBallCamera:
@@ -192,3 +192,34 @@ def test_before_landing_the_tracker_steps_off_the_targets_track_not_the_grabbers
     # Level and away from the target's line (+y: it lies to the right), not along it.
     for c in stepping:
         assert c.v_B[1] > 0.5 and abs(c.v_B[0]) < 0.2 and c.v_B[2] == 0.0
+
+
+def test_after_the_grab_the_tracker_flies_home_at_its_search_height_and_lands_there(make_scenario):
+    """Landed where it was, beside the scene's objects that the downward rangefinder does not
+    see, the tracker's legs came down on a 0.5 m box (collaborative_decoys).  It climbs to its
+    search height, above the target drone's highest, flies back over the spot it took off
+    from and lands there."""
+    sc = make_scenario(uavs=[{"name": "tracker", "role": "tracker",
+                              "cameras": [{"name": "cam", "position_m": [0.1, 0.0, 0.0], "pitch_up_deg": -20.0}]}],
+                       comms=CommsConfig(drop_rate=0.0, latency_jitter_s=0.0).model_dump())
+    bus = MessageBus(sc.comms, np.random.default_rng(0))
+    veh = FlyingVehicle()
+    veh.p = np.array([0.0, 0.0, 0.0])
+    agent = TrackerAgent(sc.uavs[0], veh, {"cam": LowBallCamera("cam", 8.0, 3.0)}, bus, KNOW, 20.0,
+                         arena_size=(60.0, 40.0))
+    bus.register("grabber")
+
+    def before(t):
+        if t == 1.0:
+            veh.p = np.array([18.0, 7.0, 9.0])  # tracking the ball, 1 m over its drone
+            bus.send(t, "grabber", GrabReport(t, "grabber", True, 1))
+        if t > 1.0 and not veh.landed_called:
+            veh.fly(0.01)
+            heights.append(veh.p[2])
+
+    heights = []
+    _fly(agent, veh, 40.0, before=before)
+    assert veh.landed_called
+    assert np.hypot(veh.p[0], veh.p[1]) < 1.0
+    assert min(heights) >= 9.0 - 1e-6 and max(heights) > agent.tc.takeoff_altitude_m - 0.5
+    assert max(np.hypot(c.v_B[0], c.v_B[1]) for c in veh.commands if c.t > 1.0) <= agent.tc.return_speed_mps + 1e-6

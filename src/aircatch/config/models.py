@@ -616,6 +616,13 @@ class GrabberMissionConfig(StrictModel):
     # hands over to tracking inside it.  Handed over at first sight, 20 m out, eq. 3 closed
     # at 1-2 m/s (its gain and max_forward_mps) where the transit flies 5 m/s.
     transit_handover_m: Pos = 8.0
+    # Until it is seen, the ball the transit flies to is taken as coming its way at this speed
+    # (m/s), the fastest the target is expected to fly: the transit closes on where it is
+    # believed to be no faster than the separation guard's braking curve allows against that.
+    # Flown at the position loop's full speed onto the operator's guess, the grabber met a
+    # ball coming the other way at 8.4 m/s of closing when it first saw it 14 m out, and its
+    # braking ended on the claws (moving trial 3).
+    unseen_ball_speed_mps: NonNeg = 2.0
     # A ball seen closer than this to the body camera while tracking (m) is coming in faster
     # than the stand-off's range loop backs away (a target turning round at its line's end):
     # the grabber backs off before it reaches the arm or the propellers.
@@ -675,6 +682,14 @@ class GrabberMissionConfig(StrictModel):
     # velocity response and swung the ring 0.5-0.8 m either side of the ball every 3 s in gusts
     # (collaborative_windy trial 9: 97 s lining up, a time-out).
     align_heading_gain: Pos = 1.0
+    # Integral of the ball's offset from the run-in line (1/s^2), its share of the command held
+    # under align_integral_max_mps (m/s): what the fed-forward velocity gets wrong stays an
+    # offset of that error over align_gain (a static ball fed forward 0.1 m/s sideways: the
+    # ring 7 cm off it through the whole run-in, and a claw met the rod: static trial 5).
+    # Below the loop's crossover (align_gain) by a factor of three, it costs the loop under
+    # 20 deg of its phase margin.
+    align_integral_gain: NonNeg = 0.5
+    align_integral_max_mps: NonNeg = 0.3
     # Before the run-in, the ring is held this far (m) behind the ball along its axis until it
     # is lined up within the tolerance (m) for the settle time (s).  A looser tolerance starts
     # sooner and misses more: at 10 cm, collaborative trials 0-99 caught 95 against 91 (fewer
@@ -698,6 +713,13 @@ class GrabberMissionConfig(StrictModel):
     terminal_velocity_filter_s: Pos = 0.3
     # Speed of the gentle braking once the ball is in the basket (m/s^2).
     egress_decel_mps2: Pos = 0.5
+    # After the egress the grabber flies back over its take-off spot, level, at this speed (m/s)
+    # and the egress's braking, for at most this long (s), and lands there: landed where it had
+    # stopped, its legs came down on the roof's edge that the downward rangefinder had not seen
+    # (collaborative_decoys, 4 of 200).  False: it lands where it stops.
+    land_at_home: bool = True
+    return_speed_mps: Pos = 1.5
+    return_timeout_s: Pos = 60.0
     # From the moment the grab switch first closes, and from the start of a back-off, the
     # grabber sinks at this speed (m/s) for this long (s): the rod then stands in the basket's
     # slot (or, the ball knocked off, swings free) at the height of the propellers, a metre ahead
@@ -802,6 +824,13 @@ class TrackerMissionConfig(StrictModel):
     landing_track_clearance_m: Pos = 5.0
     # It lands anyway after this long (s): at the guard's 1.5 m/s push, 5 m take under 4 s.
     clear_landing_timeout_s: Pos = 10.0
+    # Before that it flies back over its take-off spot at the search's height, at this speed
+    # (m/s), for at most this long (s): landed where it was, beside the scene's objects that the
+    # downward rangefinder does not see, its legs came down on a 0.5 m box (collaborative_decoys,
+    # 4 of 200).  False: it lands where it is.
+    land_at_home: bool = True
+    return_speed_mps: Pos = 4.0
+    return_timeout_s: Pos = 60.0
 
 
 class SeparationConfig(StrictModel):

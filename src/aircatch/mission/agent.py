@@ -54,6 +54,10 @@ _GROUND_SEEN_S = 0.5
 # wait where the velocity estimate is noisier than that speed (the degraded preset).
 _STOPPED_MPS = 0.25
 _BRAKE_S = 1.0
+# The return to the take-off spot is over within this distance of it (m, horizontal, estimated):
+# the spot was clear ground for the whole airframe, and the gnss preset's drift since the take-off
+# is under a metre.
+_HOME_REACHED_M = 1.0
 
 
 class Agent:
@@ -89,6 +93,10 @@ class Agent:
         # When the landing began to brake over clear ground (s) and the level velocity it braked
         # from (m/s, world); None: not yet.
         self._braking: tuple[float, np.ndarray] | None = None
+        # Where this UAV's mission began (m, world, estimated): the take-off spot.
+        self.home: np.ndarray | None = None
+        # The level velocity the return to it commanded last (m/s, world); None: not returning.
+        self._home_cmd: np.ndarray | None = None
 
     def take_off_once(self, altitude_m: float) -> None:
         """Arm and take off, the first time only: the states that wait on the climb call it
@@ -111,7 +119,11 @@ class Agent:
                 # time, a stalled process): one step now, not the missed ones back to back.
                 self._next_guidance = t
             self._next_guidance += self.dt
-            self.ball_ff.own_state(self.vehicle.state())
+            st = self.vehicle.state()
+            self.ball_ff.own_state(st)
+            if self.home is None:
+                self.home = np.array(st.p_W, float)
+            self.begin_step(t)
             for msg in self.bus.receive(t, self.name):
                 if isinstance(msg, PeerState):
                     self.peers.ingest(msg)
@@ -132,6 +144,10 @@ class Agent:
                                               self._broadcast_seq))
 
     # ------------------------------------------------------------------------- for subclasses
+    def begin_step(self, t: float) -> None:
+        """A guidance step begins: the cameras' frames of this tick are in, the messages
+        not yet."""
+
     def on_message(self, t: float, msg: object) -> None:
         """Handle one delivered message."""
 
@@ -232,10 +248,35 @@ class Agent:
             return np.zeros(3)
         return None
 
-    def move_level(self, t: float, st: VehicleState, v: np.ndarray) -> None:
-        """Fly the level world velocity ``v`` (m/s; its vertical part is ignored)."""
+    def home_velocity(self, t: float, st: VehicleState, accel_mps2: float, speed_mps: float) -> np.ndarray | None:
+        """The level world velocity (m/s) back over the take-off spot, None once there and
+        stopped.  A landing beside the scene's objects is one the downward rangefinder cannot
+        judge (collaborative_decoys: the tracker's legs on the 0.5 m box, the grabber's on the
+        roof's edge), and the spot the UAV took off from is ground it stood on.  At most
+        ``speed_mps``, the command changing by no more than ``accel_mps2`` from the velocity the
+        UAV flew when the return began, and arriving on the braking curve sqrt(a d) of the
+        separation guard (the grabber's ball stays in its basket at the egress's braking)."""
+        d = self.home - st.p_W
+        d[2] = 0.0
+        dist = float(np.linalg.norm(d))
+        if dist < _HOME_REACHED_M and math.hypot(st.v_W[0], st.v_W[1]) < _STOPPED_MPS:
+            self._home_cmd = None
+            return None
+        if self._home_cmd is None:
+            self._home_cmd = np.array([st.v_W[0], st.v_W[1], 0.0])
+        want = d / dist * min(speed_mps, math.sqrt(accel_mps2 * dist)) if dist > 0.0 else np.zeros(3)
+        step = want - self._home_cmd
+        n = float(np.linalg.norm(step))
+        if n > accel_mps2 * self.dt:
+            step *= accel_mps2 * self.dt / n
+        self._home_cmd = self._home_cmd + step
+        return self._home_cmd.copy()
+
+    def move_level(self, t: float, st: VehicleState, v: np.ndarray, climb_mps: float = 0.0) -> None:
+        """Fly the level world velocity ``v`` (m/s; its vertical part is ignored), climbing at
+        ``climb_mps``."""
         c, s = math.cos(st.yaw), math.sin(st.yaw)
-        self.send(BodyVelocityCommand(t, np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1], 0.0]), 0.0))
+        self.send(BodyVelocityCommand(t, np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1], climb_mps]), 0.0))
 
     def _ground_below(self, t: float, st: VehicleState) -> bool:
         """Whether the way down is clear of the scene's objects: the rangefinder has seen the

@@ -44,6 +44,9 @@ _MIN_CLOSING_MPS = 0.2
 # The outcome is sent again this often (s) until the grabber is down: one lost datagram left
 # the tracker flying its stand-off after the capture (collaborative nominal, seed 3).
 _GRAB_REPORT_REPEAT_S = 1.0
+# The terminal phase's integral is carried on from a step at most this many guidance periods
+# back (one step, with room for the rounding of the step times).
+_IN_USE_STEPS = 1.5
 
 
 class GrabberState(enum.Enum):
@@ -140,6 +143,14 @@ class GrabberAgent(Agent):
         self._closed_s = 0.0
         self._stray_closed_s = 0.0
         self._search_origin = None
+        # The terminal phase's integral of the ball's offset from the run-in line (m s, world)
+        # and when it was last added to (s; None: never).
+        self._across_sum = np.zeros(3)
+        self._across_sum_t: float | None = None
+        # When the landing after the grab began to clear the way down (s; None: not yet).
+        self._landing_from: float | None = None
+        # Where the transit flies to (m, world): the ball's last known place or the guess.
+        self._transit_goal: np.ndarray | None = None
         # The ball as a thing to brake short of (Agent.keep_off): at the minimum tracking range,
         # on the separation guard's braking curve.  A transit flown at the autopilot's 5 m/s
         # onto a ball coming the other way met it at 7 m/s of closing 9 m out, as the body
@@ -149,6 +160,12 @@ class GrabberAgent(Agent):
                                             braking_decel_mps2=self.cfg.separation.braking_decel_mps2)
 
     # ------------------------------------------------------------------------------- inputs
+    def begin_step(self, t: float) -> None:
+        # A refutation in this tick's frames: the reports of this very step are the first to
+        # be fused (``_own_view``).
+        if self.perception.refuted != self._refutations:
+            self._refutations, self._refuted_at = self.perception.refuted, t
+
     def on_message(self, t: float, msg: object) -> None:
         # While its own cameras see the ball, the grabber flies on them alone: the tracker's
         # report comes from 8 m away and through the tracker's own position error (decimetres
@@ -170,11 +187,21 @@ class GrabberAgent(Agent):
         return self.state in (GrabberState.ALIGN, GrabberState.APPROACH, GrabberState.EGRESS, GrabberState.LAND)
 
     def keep_off(self, t: float) -> tuple[list[PeerPrediction], SeparationConfig] | None:
-        """The ball's fresh estimate, keeping its course, in the states that keep off it."""
-        est = self._fresh_estimate(t) if self.state in _KEEP_OFF_BALL else None
-        if est is None:
+        """The ball's fresh estimate, keeping its course, in the states that keep off it; in
+        transit without one, the ball presumed at the transit's goal and coming our way (config
+        ``unseen_ball_speed_mps``)."""
+        if self.state not in _KEEP_OFF_BALL:
             return None
-        return [PeerPrediction("ball", est[0], est[1], right_of_way=True)], self._ball_guard
+        est = self._fresh_estimate(t)
+        if est is not None:
+            return [PeerPrediction("ball", est[0], est[1], right_of_way=True)], self._ball_guard
+        if self.state != GrabberState.TRANSIT or self._transit_goal is None:
+            return None
+        d = self.vehicle.state().p_W - self._transit_goal
+        d[2] = 0.0
+        horiz = float(np.linalg.norm(d))
+        v = d / horiz * self.mc.unseen_ball_speed_mps if horiz > 0.0 else np.zeros(3)
+        return [PeerPrediction("ball", self._transit_goal, v, right_of_way=True)], self._ball_guard
 
     def _fresh_estimate(self, t: float):
         w = self.perception.world
@@ -286,6 +313,7 @@ class GrabberAgent(Agent):
         # m/s at most, the stand-off and the search on arrival cover the rest.
         recent = w.initialised and w.age(t) < self.mc.transit_memory_s
         goal = self._last_known_place(t) if recent else self.initial_guess
+        self._transit_goal = goal
         if goal is None:
             self.set_state(t, GrabberState.SEARCH, "no estimate")
             return
@@ -552,15 +580,10 @@ class GrabberAgent(Agent):
         # All three axes, in the velocity loop's frame (guidance/ball_feedforward.py).  Across
         # the line low-passed less than while tracking: the ball's apparent velocity carries
         # our own velocity error, which the correction across the line alone would leave as an
-        # offset of e_v / align_gain.  Along it the lower of the two: the slow one where the
-        # fast one seems to draw away, which is the range's lag while the vehicle closes in (a
-        # surge then pitches the ring off the line as the ball comes in); the fast one where
-        # the ball slows or comes our way, a target turning round at its line's end, which the
-        # slow one would follow a second late and meet at twice the closing speed.
-        v_slow = self._ball_velocity(t)
-        v_fast = self._ball_velocity(t, self.mc.terminal_velocity_filter_s)
-        fast_along = float(v_fast @ fwd)
-        v_ball = v_fast + fwd * (min(float(v_slow @ fwd), fast_along) - fast_along)
+        # offset of e_v / align_gain.  Along it the safer of the two (``_closing_safe``): here
+        # a fast one that seems to draw away is the range's lag while the vehicle closes in, and
+        # a surge on it would pitch the ring off the line as the ball comes in.
+        v_ball = self._closing_safe(t, self._ball_velocity(t, self.mc.terminal_velocity_filter_s), fwd)
         self._v_fed = v_ball
         # The run-in's speed is ramped up: a step would pitch the vehicle and dip its height
         # just as the ring has to hold the line.
@@ -571,7 +594,7 @@ class GrabberAgent(Agent):
         # ``align_heading_gain``): the translation adds only the rest of the gain.
         up = np.array([0.0, 0.0, across[2]])
         v_W = v_ball + self.mc.align_gain * up + (self.mc.align_gain - self.mc.align_heading_gain) * (across - up) \
-            + speed * fwd
+            + self._across_integral(t, across) + speed * fwd
         v_H = np.array([c * v_W[0] + s * v_W[1], -s * v_W[0] + c * v_W[1], v_W[2]])
         # Eq. 1 in bearing form keeps the basket facing the ball: the ball's horizontal bearing
         # from the vehicle rather than its pixel column, which the arm's lever arm would distort.
@@ -582,6 +605,23 @@ class GrabberAgent(Agent):
         self.send(BodyVelocityCommand(t, v_H, yaw_rate))
         return float(np.linalg.norm(across)), along, speed
 
+    def _across_integral(self, t: float, across: np.ndarray) -> np.ndarray:
+        """The integral term of the terminal phase's correction across the run-in line (m/s,
+        world; config ``align_integral_gain``, ``align_integral_max_mps``), started afresh when
+        the terminal phase did not run in the previous guidance step."""
+        if self._across_sum_t is None or t - self._across_sum_t > _IN_USE_STEPS * self.dt:
+            self._across_sum = np.zeros(3)
+        self._across_sum_t = t
+        self._across_sum = self._across_sum + across * self.dt
+        term = self.mc.align_integral_gain * self._across_sum
+        n = float(np.linalg.norm(term))
+        cap = self.mc.align_integral_max_mps
+        if n > cap:
+            # Held at the cap, the sum winds no further.
+            term *= cap / n
+            self._across_sum = term / self.mc.align_integral_gain
+        return term
+
     def _egress(self, t, st, body, ee) -> None:
         since = t - self._switch_since
         self._clear_rod(t, st, since)
@@ -591,11 +631,19 @@ class GrabberAgent(Agent):
             self._arm_out_since = None
             down = max(stop, self.mc.egress_sink_s) + 3.0
             if since > down:
+                if self._landing_from is None:
+                    # Back over the take-off spot first, at the egress's gentle braking.
+                    v_home = self.home_velocity(t, st, self.mc.egress_decel_mps2, self.mc.return_speed_mps) \
+                        if self.mc.land_at_home else None
+                    if v_home is not None and since < down + self.mc.return_timeout_s:
+                        self.move_level(t, st, v_home)
+                        return
+                    self._landing_from = t
                 # The descent is the autopilot's, which no guard filters: first level out of a
                 # peer's column (collaborative trial 96: the grabber, carried on at the target's
                 # speed, landed 2.0 m beside the tracker coming down over the target).
                 v_out = self.landing_way_out(t, st, self.mc.egress_decel_mps2)
-                if v_out is not None and since < down + _CLEAR_LANDING_TIMEOUT_S:
+                if v_out is not None and t < self._landing_from + _CLEAR_LANDING_TIMEOUT_S:
                     self.move_level(t, st, v_out)
                     return
                 self.vehicle.land()
@@ -658,6 +706,17 @@ class GrabberAgent(Agent):
         return self.low_passed_ball_velocity(t, v, self.mc.ball_velocity_filter_s if tau_s is None else tau_s,
                                              self._own_view(t))
 
+    def _closing_safe(self, t, v_ball: np.ndarray, fwd: np.ndarray) -> np.ndarray:
+        """``v_ball`` with its component along ``fwd`` (the line towards the ball) the lower of
+        the slow and the fast low-passed ones (config ``ball_velocity_filter_s``,
+        ``terminal_velocity_filter_s``): the slow one where the fast one seems to draw away,
+        the fast one where the ball slows or comes our way: a target turning round at its
+        line's end, followed on the slow one alone a second late, meets the ring at twice the
+        closing speed."""
+        slow = float(self._ball_velocity(t) @ fwd)
+        fast = float(self._ball_velocity(t, self.mc.terminal_velocity_filter_s) @ fwd)
+        return v_ball + fwd * (min(slow, fast) - float(v_ball @ fwd))
+
     def _ball_steady_or_coming(self, t, st) -> bool:
         """The ball flies a steady course that does not take it away from the ring, or away
         from it along a line whose end ahead it will not reach before the run-in is done: a
@@ -703,10 +762,6 @@ class GrabberAgent(Agent):
         """One of our own cameras has seen the ball within the lost time-out, and since
         perception last refuted a track: what they saw until then was a decoy, and the peers'
         reports are the ball to fly on."""
-        if self.perception.refuted != self._refutations:
-            # Noted here, the first ask after the cameras' frames: the reports of this very
-            # step are the first to be fused.
-            self._refutations, self._refuted_at = self.perception.refuted, t
         seen = max(self._seen_body_t, self._seen_ee_t)
         return t - seen < self.mc.lost_timeout_s and seen > self._refuted_at
 

@@ -142,7 +142,7 @@ class BallPerception:
             if est is not None and track.state == TrackState.CONFIRMED:
                 if self._refuted(obs, track, est, drone, R_VC):
                     track = est = None
-                elif not self._hanging[obs.camera].verified(track.track_id) and self._disputed_by_peer(obs.t, est):
+                elif not self._hanging_check(obs.camera).verified(track.track_id) and self._disputed_by_peer(obs.t, est):
                     if self._refuted_by_peer(obs, track, est):
                         track = est = None
                 else:
@@ -165,13 +165,20 @@ class BallPerception:
         """Hold the camera's ball track against its drone detections; a refuted one is
         remembered as a decoy, the camera's tracker starts afresh, and the world filter too,
         for what it holds came from that track or agreed with it."""
-        check = self._hanging.setdefault(obs.camera, HangingCheck(self.hanging_params))
+        check = self._hanging_check(obs.camera)
         found = drone is not None and drone.state == TrackState.CONFIRMED
         if not check.update(obs.t, track.track_id, obs.intrinsics, est.p_C, R_VC, found, obs.drone_checked):
             return False
         self._remember_decoy(obs, est)
         self.world = BallWorldFilter()
         return True
+
+    def _hanging_check(self, camera: str) -> HangingCheck:
+        """The camera's hanging check, started on its first confirmed track."""
+        check = self._hanging.get(camera)
+        if check is None:
+            check = self._hanging[camera] = HangingCheck(self.hanging_params)
+        return check
 
     def _remember_decoy(self, obs: CameraObservation, est: BallEstimate) -> None:
         """Remember a refuted track's object as a decoy and start the camera's tracker and its
