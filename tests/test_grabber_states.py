@@ -694,7 +694,7 @@ def test_lining_up_closes_the_ring_sideways_at_the_alignment_gain_with_the_headi
     for y in (0.2, -0.2):
         agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True,
                                  r_body=lambda t: 2.8, r_ee=lambda t: 2.8, y=lambda t, y=y: y if t > 4.0 else 0.0,
-                                 wait=False, align_settle_s=100.0, align_integral_gain=0.0)
+                                 wait=False, align_settle_s=100.0)
         _run(agent, veh, 0.0, 8.0)
         assert _states(agent)[-1] == "align"
         c = veh.commands[-1]
@@ -702,29 +702,6 @@ def test_lining_up_closes_the_ring_sideways_at_the_alignment_gain_with_the_headi
         assert np.sign(c.yaw_rate) == np.sign(c.v_B[1]) == np.sign(y)
         closing[y] = c.v_B[1] + c.yaw_rate * 2.8
     assert (closing[0.2] - closing[-0.2]) / 0.4 == pytest.approx(agent.mc.align_gain, rel=0.03)
-
-
-def test_an_offset_the_proportional_correction_leaves_is_integrated_up_to_its_cap(make_scenario):
-    # The ball stays 0.2 m to the left whatever the grabber commands (the scripted vehicle does
-    # not move: as a fed-forward velocity error the run-in cannot see would hold it): the
-    # sideways command grows by the integral term, align_integral_gain times the offset per
-    # second, until that term reaches align_integral_max_mps, and no further.
-    agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True,
-                             r_body=lambda t: 2.8, r_ee=lambda t: 2.8, y=lambda t: 0.2 if t > 4.0 else 0.0,
-                             wait=False, align_settle_s=100.0)
-    mc = agent.mc
-
-    def sideways_at(t):
-        return [c.v_B[1] for c in veh.commands if abs(c.t - t) < 1e-6][-1]
-
-    t = _run(agent, veh, 0.0, 5.0)
-    assert agent.state == GrabberState.ALIGN
-    _run(agent, veh, t, 30.0)
-    # A second and a half after the offset appeared, the fed-forward velocity has settled.
-    assert sideways_at(6.5) - sideways_at(5.5) == pytest.approx(mc.align_integral_gain * 0.2, rel=0.1)
-    proportional = (mc.align_gain - mc.align_heading_gain) * 0.2
-    assert sideways_at(29.0) == pytest.approx(proportional + mc.align_integral_max_mps, abs=0.01)
-    assert sideways_at(29.9) == pytest.approx(sideways_at(20.0), abs=1e-3)
 
 
 def test_a_heading_gain_above_the_alignment_gain_is_rejected_by_name(make_scenario):

@@ -682,14 +682,6 @@ class GrabberMissionConfig(StrictModel):
     # velocity response and swung the ring 0.5-0.8 m either side of the ball every 3 s in gusts
     # (collaborative_windy trial 9: 97 s lining up, a time-out).
     align_heading_gain: Pos = 1.0
-    # Integral of the ball's offset from the run-in line (1/s^2), its share of the command held
-    # under align_integral_max_mps (m/s): what the fed-forward velocity gets wrong stays an
-    # offset of that error over align_gain (a static ball fed forward 0.1 m/s sideways: the
-    # ring 7 cm off it through the whole run-in, and a claw met the rod: static trial 5).
-    # Below the loop's crossover (align_gain) by a factor of three, it costs the loop under
-    # 20 deg of its phase margin.
-    align_integral_gain: NonNeg = 0.5
-    align_integral_max_mps: NonNeg = 0.3
     # Before the run-in, the ring is held this far (m) behind the ball along its axis until it
     # is lined up within the tolerance (m) for the settle time (s).  A looser tolerance starts
     # sooner and misses more: at 10 cm, collaborative trials 0-99 caught 95 against 91 (fewer

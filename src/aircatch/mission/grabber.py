@@ -44,9 +44,6 @@ _MIN_CLOSING_MPS = 0.2
 # The outcome is sent again this often (s) until the grabber is down: one lost datagram left
 # the tracker flying its stand-off after the capture (collaborative nominal, seed 3).
 _GRAB_REPORT_REPEAT_S = 1.0
-# The terminal phase's integral is carried on from a step at most this many guidance periods
-# back (one step, with room for the rounding of the step times).
-_IN_USE_STEPS = 1.5
 
 
 class GrabberState(enum.Enum):
@@ -143,10 +140,6 @@ class GrabberAgent(Agent):
         self._closed_s = 0.0
         self._stray_closed_s = 0.0
         self._search_origin = None
-        # The terminal phase's integral of the ball's offset from the run-in line (m s, world)
-        # and when it was last added to (s; None: never).
-        self._across_sum = np.zeros(3)
-        self._across_sum_t: float | None = None
         # When the landing after the grab began to clear the way down (s; None: not yet).
         self._landing_from: float | None = None
         # Where the transit flies to (m, world): the ball's last known place or the guess.
@@ -594,7 +587,7 @@ class GrabberAgent(Agent):
         # ``align_heading_gain``): the translation adds only the rest of the gain.
         up = np.array([0.0, 0.0, across[2]])
         v_W = v_ball + self.mc.align_gain * up + (self.mc.align_gain - self.mc.align_heading_gain) * (across - up) \
-            + self._across_integral(t, across) + speed * fwd
+            + speed * fwd
         v_H = np.array([c * v_W[0] + s * v_W[1], -s * v_W[0] + c * v_W[1], v_W[2]])
         # Eq. 1 in bearing form keeps the basket facing the ball: the ball's horizontal bearing
         # from the vehicle rather than its pixel column, which the arm's lever arm would distort.
@@ -604,23 +597,6 @@ class GrabberAgent(Agent):
         yaw_rate = max(-wmax, min(wmax, self.mc.align_heading_gain * bearing_err))
         self.send(BodyVelocityCommand(t, v_H, yaw_rate))
         return float(np.linalg.norm(across)), along, speed
-
-    def _across_integral(self, t: float, across: np.ndarray) -> np.ndarray:
-        """The integral term of the terminal phase's correction across the run-in line (m/s,
-        world; config ``align_integral_gain``, ``align_integral_max_mps``), started afresh when
-        the terminal phase did not run in the previous guidance step."""
-        if self._across_sum_t is None or t - self._across_sum_t > _IN_USE_STEPS * self.dt:
-            self._across_sum = np.zeros(3)
-        self._across_sum_t = t
-        self._across_sum = self._across_sum + across * self.dt
-        term = self.mc.align_integral_gain * self._across_sum
-        n = float(np.linalg.norm(term))
-        cap = self.mc.align_integral_max_mps
-        if n > cap:
-            # Held at the cap, the sum winds no further.
-            term *= cap / n
-            self._across_sum = term / self.mc.align_integral_gain
-        return term
 
     def _egress(self, t, st, body, ee) -> None:
         since = t - self._switch_since
