@@ -200,22 +200,6 @@ def test_a_transit_onto_a_ball_coming_its_way_brakes_on_the_guards_curve(make_sc
     assert far[1].positions and not far[1].commands
 
 
-@pytest.mark.parametrize("unseen_speed", [0.0, 2.0])
-def test_a_transit_onto_a_ball_not_yet_seen_brakes_as_if_it_came_its_way(make_scenario, unseen_speed):
-    """Flying at 5 m/s to the operator's guess 8 m ahead with nothing seen or reported: the
-    ball may be coming the other way at the target's speed (moving trial 3: first seen 14 m
-    out at 8.4 m/s of closing).  The transit closes on the guess no faster than the guard's
-    braking curve allows against a ball there coming at ``unseen_ball_speed_mps``."""
-    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: False, ee_visible=lambda t: False, wait=False,
-                               unseen_ball_speed_mps=unseen_speed)
-    moving = VehicleState(0.0, veh.p.copy(), np.array([5.0, 0.0, 0.0]), np.array([1.0, 0, 0, 0]), np.zeros(3))
-    veh.state = lambda: moving
-    _run(agent, veh, 0.0, 0.2)
-    assert agent.state == GrabberState.TRANSIT and veh.commands
-    allowed = math.sqrt(agent.cfg.separation.braking_decel_mps2 * (8.0 - agent.mc.track_min_range_m))
-    assert veh.commands[-1].v_B[0] <= allowed - unseen_speed + 0.05
-
-
 def test_a_ball_long_out_of_sight_is_looked_for_near_where_it_was_and_at_its_height(make_scenario):
     """The last estimate says the ball sinks and flies off at 3.5 m/s: flying after it for the
     whole transit memory sent a grabber tens of metres away and into the ground."""

@@ -616,13 +616,6 @@ class GrabberMissionConfig(StrictModel):
     # hands over to tracking inside it.  Handed over at first sight, 20 m out, eq. 3 closed
     # at 1-2 m/s (its gain and max_forward_mps) where the transit flies 5 m/s.
     transit_handover_m: Pos = 8.0
-    # Until it is seen, the ball the transit flies to is taken as coming its way at this speed
-    # (m/s), the fastest the target is expected to fly: the transit closes on where it is
-    # believed to be no faster than the separation guard's braking curve allows against that.
-    # Flown at the position loop's full speed onto the operator's guess, the grabber met a
-    # ball coming the other way at 8.4 m/s of closing when it first saw it 14 m out, and its
-    # braking ended on the claws (moving trial 3).
-    unseen_ball_speed_mps: NonNeg = 2.0
     # A ball seen closer than this to the body camera while tracking (m) is coming in faster
     # than the stand-off's range loop backs away (a target turning round at its line's end):
     # the grabber backs off before it reaches the arm or the propellers.

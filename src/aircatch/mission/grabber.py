@@ -142,8 +142,6 @@ class GrabberAgent(Agent):
         self._search_origin = None
         # When the landing after the grab began to clear the way down (s; None: not yet).
         self._landing_from: float | None = None
-        # Where the transit flies to (m, world): the ball's last known place or the guess.
-        self._transit_goal: np.ndarray | None = None
         # The ball as a thing to brake short of (Agent.keep_off): at the minimum tracking range,
         # on the separation guard's braking curve.  A transit flown at the autopilot's 5 m/s
         # onto a ball coming the other way met it at 7 m/s of closing 9 m out, as the body
@@ -180,21 +178,11 @@ class GrabberAgent(Agent):
         return self.state in (GrabberState.ALIGN, GrabberState.APPROACH, GrabberState.EGRESS, GrabberState.LAND)
 
     def keep_off(self, t: float) -> tuple[list[PeerPrediction], SeparationConfig] | None:
-        """The ball's fresh estimate, keeping its course, in the states that keep off it; in
-        transit without one, the ball presumed at the transit's goal and coming our way (config
-        ``unseen_ball_speed_mps``)."""
-        if self.state not in _KEEP_OFF_BALL:
+        """The ball's fresh estimate, keeping its course, in the states that keep off it."""
+        est = self._fresh_estimate(t) if self.state in _KEEP_OFF_BALL else None
+        if est is None:
             return None
-        est = self._fresh_estimate(t)
-        if est is not None:
-            return [PeerPrediction("ball", est[0], est[1], right_of_way=True)], self._ball_guard
-        if self.state != GrabberState.TRANSIT or self._transit_goal is None:
-            return None
-        d = self.vehicle.state().p_W - self._transit_goal
-        d[2] = 0.0
-        horiz = float(np.linalg.norm(d))
-        v = d / horiz * self.mc.unseen_ball_speed_mps if horiz > 0.0 else np.zeros(3)
-        return [PeerPrediction("ball", self._transit_goal, v, right_of_way=True)], self._ball_guard
+        return [PeerPrediction("ball", est[0], est[1], right_of_way=True)], self._ball_guard
 
     def _fresh_estimate(self, t: float):
         w = self.perception.world
@@ -306,7 +294,6 @@ class GrabberAgent(Agent):
         # m/s at most, the stand-off and the search on arrival cover the rest.
         recent = w.initialised and w.age(t) < self.mc.transit_memory_s
         goal = self._last_known_place(t) if recent else self.initial_guess
-        self._transit_goal = goal
         if goal is None:
             self.set_state(t, GrabberState.SEARCH, "no estimate")
             return
