@@ -560,10 +560,15 @@ class GrabberAgent(Agent):
         # All three axes, in the velocity loop's frame (guidance/ball_feedforward.py).  Across
         # the line low-passed less than while tracking: the ball's apparent velocity carries
         # our own velocity error, which the correction across the line alone would leave as an
-        # offset of e_v / align_gain.  Along it the safer of the two (``_closing_safe``): here
-        # a fast one that seems to draw away is the range's lag while the vehicle closes in, and
-        # a surge on it would pitch the ring off the line as the ball comes in.
-        v_ball = self._closing_safe(t, self._ball_velocity(t, self.mc.terminal_velocity_filter_s), fwd)
+        # offset of e_v / align_gain.  Along it the lower of the two: the slow one where the
+        # fast one seems to draw away, which is the range's lag while the vehicle closes in (a
+        # surge then pitches the ring off the line as the ball comes in); the fast one where
+        # the ball slows or comes our way, a target turning round at its line's end, which the
+        # slow one would follow a second late and meet at twice the closing speed.
+        v_slow = self._ball_velocity(t)
+        v_fast = self._ball_velocity(t, self.mc.terminal_velocity_filter_s)
+        fast_along = float(v_fast @ fwd)
+        v_ball = v_fast + fwd * (min(float(v_slow @ fwd), fast_along) - fast_along)
         self._v_fed = v_ball
         # The run-in's speed is ramped up: a step would pitch the vehicle and dip its height
         # just as the ring has to hold the line.
@@ -668,17 +673,6 @@ class GrabberAgent(Agent):
         v = fresh[1] if fresh is not None else np.zeros(3)
         return self.low_passed_ball_velocity(t, v, self.mc.ball_velocity_filter_s if tau_s is None else tau_s,
                                              self._own_view(t))
-
-    def _closing_safe(self, t, v_ball: np.ndarray, fwd: np.ndarray) -> np.ndarray:
-        """``v_ball`` with its component along ``fwd`` (the line towards the ball) the lower of
-        the slow and the fast low-passed ones (config ``ball_velocity_filter_s``,
-        ``terminal_velocity_filter_s``): the slow one where the fast one seems to draw away,
-        the fast one where the ball slows or comes our way: a target turning round at its
-        line's end, followed on the slow one alone a second late, meets the ring at twice the
-        closing speed."""
-        slow = float(self._ball_velocity(t) @ fwd)
-        fast = float(self._ball_velocity(t, self.mc.terminal_velocity_filter_s) @ fwd)
-        return v_ball + fwd * (min(slow, fast) - float(v_ball @ fwd))
 
     def _ball_steady_or_coming(self, t, st) -> bool:
         """The ball flies a steady course that does not take it away from the ring, or away
