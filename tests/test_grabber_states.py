@@ -553,8 +553,7 @@ def test_a_run_in_with_the_ball_drifting_off_its_line_is_abandoned(make_scenario
 def test_after_the_grab_the_grabber_levels_out_of_a_peers_column_before_it_lands(make_scenario):
     # The autopilot's descent is filtered by no guard: with the tracker 1.5 m beside it (coming
     # down over the target, collaborative trial 96), the grabber first moves level away from it.
-    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False,
-                               land_at_home=False)
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False)
     t = _run(agent, veh, 0.0, 10.0)
     assert agent.state == GrabberState.APPROACH
     veh.switch = True
@@ -582,8 +581,7 @@ def test_after_the_grab_the_grabber_does_not_come_down_on_a_roof(make_scenario):
     # The rangefinder sees something 3 m under a grabber 6 m over the EKF's origin: a building's
     # roof (collaborative_decoys: a capture, then a landing on the red roof).  It moves back
     # level until the ground is under it, half a second more, and lands.
-    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False,
-                               land_at_home=False)
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False)
     t = _run(agent, veh, 0.0, 10.0)
     veh.switch = True
     t = _run(agent, veh, t, t + 0.6)
@@ -605,8 +603,7 @@ def test_after_the_grab_the_grabber_does_not_come_down_on_a_roof(make_scenario):
 def _egress_until_landing(make_scenario, v_W=(0.0, 0.0, 0.0), moving_from=0.0, until=40.0):
     """A grabber after its grab that lands where it stops, its vehicle moving at ``v_W`` from
     ``moving_from`` (s): when LAND was sent (None: not by ``until``), the agent and the vehicle."""
-    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False,
-                               land_at_home=False)
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False)
     t = _run(agent, veh, 0.0, 10.0)
     veh.switch = True
     while not veh.landed_called and t < until:
@@ -694,12 +691,13 @@ def test_a_heading_gain_above_the_alignment_gain_is_rejected_by_name(make_scenar
                  align_gain=1.0, align_heading_gain=1.5)
 
 
-def test_after_the_grab_the_grabber_flies_back_gently_and_lands_where_it_took_off(make_scenario):
+def test_told_to_the_grabber_flies_back_gently_after_the_grab_and_lands_where_it_took_off(make_scenario):
     # Landed where it had stopped, the grabber's legs came down on a roof's edge its downward
-    # rangefinder had not seen (collaborative_decoys).  The spot it took off from is clear: it
-    # flies back over it, level, the ball in its basket (at most return_speed_mps, its command
+    # rangefinder had not seen (collaborative_decoys).  With land_at_home it flies back over the
+    # spot it took off from, level, the ball in its basket (at most return_speed_mps, its command
     # changing at no more than the egress's braking), and lands there.
-    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False)
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False,
+                               land_at_home=True)
     flying = FlyingVehicle()
     flying.__dict__.update(veh.__dict__)
     agent.vehicle = flying

@@ -698,11 +698,13 @@ class GrabberMissionConfig(StrictModel):
     terminal_velocity_filter_s: Pos = 0.3
     # Speed of the gentle braking once the ball is in the basket (m/s^2).
     egress_decel_mps2: Pos = 0.5
-    # After the egress the grabber flies back over its take-off spot, level, at this speed (m/s)
-    # and the egress's braking, for at most this long (s), and lands there: landed where it had
-    # stopped, its legs came down on the roof's edge that the downward rangefinder had not seen
-    # (collaborative_decoys, 4 of 200).  False: it lands where it stops.
-    land_at_home: bool = True
+    # True: after the egress the grabber flies back over its take-off spot, level, at this speed
+    # (m/s) and the egress's braking, for at most this long (s), and lands there, where a landing
+    # where it stops can bring its legs down on a roof's edge the downward rangefinder has not
+    # seen (collaborative_decoys, 4 of 200).  Off by default: at the egress height it crosses
+    # the target's track under the rod, which struck a propeller on the way (moving trial 50),
+    # and three balls of 200 fell out of the basket on the way.
+    land_at_home: bool = False
     return_speed_mps: Pos = 1.5
     return_timeout_s: Pos = 60.0
     # From the moment the grab switch first closes, and from the start of a back-off, the
