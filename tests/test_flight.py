@@ -207,6 +207,47 @@ def test_rate_integrator_holds_while_the_torque_is_clipped():
     assert c.i_rate[1] == small
 
 
+def _mixer():
+    from aircatch.config.models import AirframeConfig, AutopilotConfig
+    from aircatch.control.multirotor import MultirotorController, max_rotor_thrust, mixer_matrix
+
+    af = AirframeConfig()
+    c = MultirotorController(af, AutopilotConfig(), 0.01)
+    allocation = np.linalg.inv(mixer_matrix(af))   # rotor thrusts -> [T, tau_x, tau_y, tau_z]
+    return c, allocation, max_rotor_thrust(af), af.mass_kg * 9.81
+
+
+def test_the_mixer_gives_the_asked_thrust_and_torques_where_the_rotors_can():
+    c, allocation, _, hover = _mixer()
+    asked = np.array([hover, 0.3, -0.2, 0.05])
+    got = allocation @ np.array(c.mix(*asked, 0.5))
+    assert got == pytest.approx(asked, abs=1e-9)
+
+
+def test_at_saturation_the_mixer_keeps_roll_and_pitch_and_gives_up_yaw():
+    """ArduCopter's priorities (AP_MotorsMatrix): a hard yaw demand on top of a strong roll
+    demand must not drive rotors to zero and lose the roll, which is what tips a vehicle over."""
+    c, allocation, t_max, hover = _mixer()
+    roll = 0.3 * t_max * allocation[1].max() * 2      # a strong roll: 0.15 of a rotor's range each way
+    yaw = allocation[3] @ np.where(allocation[3] > 0, t_max, 0.0) * 0.8
+    f = np.array(c.mix(hover, roll, 0.0, yaw, 0.5))
+    got = allocation @ f
+    assert np.all(f >= 0.0) and np.all(f <= t_max)
+    assert got[1] == pytest.approx(roll, rel=1e-9)
+    assert got[2] == pytest.approx(0.0, abs=1e-9)
+    assert 0.0 < got[3] < 0.7 * yaw        # the yaw gets what is left, in its own sense
+
+
+def test_a_roll_and_pitch_demand_beyond_the_rotors_is_scaled_down_keeping_its_direction():
+    c, allocation, t_max, hover = _mixer()
+    big = 2.0 * t_max * allocation[1].max() * 2
+    f = np.array(c.mix(hover, big, -0.5 * big, 0.0, 0.5))
+    got = allocation @ f
+    assert np.all(f >= 0.0) and np.all(f <= t_max)
+    assert got[2] / got[1] == pytest.approx(-0.5, rel=1e-9)
+    assert got[1] < big
+
+
 @pytest.mark.slow
 def test_grabber_with_its_arm_out_stays_within_its_tilt_limit_through_a_mission():
     """Collaborative seed 38 flies a long arm-out track while yawing in gusty wind: with a stiff

@@ -253,6 +253,13 @@ class AutopilotConfig(StrictModel):
     # Limit of the rate integrator (rad/s^2 of angular acceleration).
     rate_rp_imax: NonNeg = 200.0
     rate_yaw_p: Pos = 15.0
+    # Share of a rotor's thrust range yaw keeps even when roll and pitch need it all
+    # (ArduCopter MOT_YAW_HEADROOM, default 200 of 1000).
+    yaw_headroom: Annotated[Float, Field(ge=0, le=0.5)] = 0.2
+    # How far towards hover the mixer may raise a low collective to keep attitude authority:
+    # in a calm descent and otherwise (ArduCopter ATC_THR_MIX_MIN and ATC_THR_MIX_MAX defaults).
+    throttle_mix_min: Annotated[Float, Field(ge=0, le=1)] = 0.1
+    throttle_mix_max: Annotated[Float, Field(ge=0, le=1)] = 0.5
     # Share of the rotors' torque the attitude loop may use for angular acceleration.
     attitude_accel_share: Annotated[Float, Field(gt=0, le=1)] = 0.5
     # Yaw-rate commands are shaped with this angular acceleration (ArduCopter ATC_ACCEL_Y_MAX).

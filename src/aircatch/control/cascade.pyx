@@ -19,6 +19,10 @@ import math
 _py_hypot = math.hypot
 
 cdef double G = 9.81
+# ArduCopter's update_throttle_mix thresholds: a lean request over 15 deg or an attitude error
+# over 30 deg is flight that needs its attitude authority.
+cdef double _LEAN_REQUEST_COS = cos(15.0 * 3.141592653589793 / 180.0)
+cdef double _ANGLE_ERROR_COS = cos(30.0 * 3.141592653589793 / 180.0)
 
 
 cdef inline double _clamp(double x, double lo, double hi) noexcept:
@@ -68,7 +72,7 @@ cdef class Cascade:
     # gains and limits (AutopilotConfig)
     cdef double pos_xy_p, pos_z_p, max_xy, max_z, accel_xy, jerk_xy, accel_z
     cdef double vxy_p, vxy_i, vxy_d, vxy_imax, vz_p, vz_i
-    cdef double angle_p, yaw_p, rate_p, rate_i, rate_d, rate_imax, rate_yaw_p
+    cdef double angle_p, yaw_p, rate_p, rate_i, rate_d, rate_imax, rate_yaw_p, yaw_headroom, mix_min, mix_max
     # memory
     cdef double ix, iy, iz, pex, pey, vsx, vsy, asx, asy, vzs, prx, pry, irx, iry
     cdef bint shaped
@@ -94,6 +98,8 @@ cdef class Cascade:
         self.angle_p, self.yaw_p = gains["angle_p"], gains["yaw_p"]
         self.rate_p, self.rate_i, self.rate_d = gains["rate_rp_p"], gains["rate_rp_i"], gains["rate_rp_d"]
         self.rate_imax, self.rate_yaw_p = gains["rate_rp_imax"], gains["rate_yaw_p"]
+        self.yaw_headroom = gains["yaw_headroom"]
+        self.mix_min, self.mix_max = gains["throttle_mix_min"], gains["throttle_mix_max"]
         self.reset()
 
     def reset(self):
@@ -256,21 +262,50 @@ cdef class Cascade:
         if ty == ty_raw:
             self.iry = iry
         cdef double tz = _clip(self.Jz * self.rate_yaw_p * (wz_d - w2), 0.8 * self.tmz)
-        return self._mix(thrust, tx, ty, tz)
+        # ArduCopter's update_throttle_mix: attitude before the collective, except in a calm
+        # descent, where the collective must be free to fall (a landed vehicle fighting the
+        # ground with its torques would never see its throttle at the lower limit).
+        cdef bint calm_descent = (vz_t < 0.0 and b3z > _LEAN_REQUEST_COS
+                                  and b3x * R2 + b3y * R5 + b3z * R8 > _ANGLE_ERROR_COS)
+        return self.mix(thrust, tx, ty, tz, self.mix_min if calm_descent else self.mix_max)
 
-    cdef tuple _mix(self, double T, double tx, double ty, double tz):
+    cpdef tuple mix(self, double T, double tx, double ty, double tz, double throttle_mix):
+        """Rotor thrusts (N) for a collective and body torques, with ArduCopter's priorities at
+        saturation (AP_MotorsMatrix::output_armed_stabilizing): roll and pitch first, yaw only
+        in the room they leave a motor at half throttle (at least ``yaw_headroom`` of it), the
+        collective last, raised for them at most the share ``throttle_mix`` of the way to
+        hover (ATC_THR_MIX_*).  A plain inverse clipped per rotor instead lets a hard yaw reversal
+        drive two rotors to zero and lose the tilt (decoys trial 14: 73 deg, onto the pole)."""
         cdef double tmax = self.t_max
-        cdef double f0 = self.M[0][0] * T + self.M[0][1] * tx + self.M[0][2] * ty + self.M[0][3] * tz
-        cdef double f1 = self.M[1][0] * T + self.M[1][1] * tx + self.M[1][2] * ty + self.M[1][3] * tz
-        cdef double f2 = self.M[2][0] * T + self.M[2][1] * tx + self.M[2][2] * ty + self.M[2][3] * tz
-        cdef double f3 = self.M[3][0] * T + self.M[3][1] * tx + self.M[3][2] * ty + self.M[3][3] * tz
-        # Keep attitude authority at saturation: shift the collective before clipping, and give
-        # up yaw first (as ArduCopter's motor mixer does).
-        cdef double hi = _max(_max(_max(f0, f1), f2), f3)
-        cdef double lo, shift
-        if hi > tmax:
-            lo = _min(_min(_min(f0, f1), f2), f3)
-            shift = _min(hi - tmax, _max(0.0, lo))
-            f0, f1, f2, f3 = f0 - shift, f1 - shift, f2 - shift, f3 - shift
-        return (_clamp(f0, 0.0, tmax), _clamp(f1, 0.0, tmax), _clamp(f2, 0.0, tmax),
-                _clamp(f3, 0.0, tmax))
+        cdef double r[4]
+        cdef double y[4]
+        cdef double f[4]
+        cdef int i
+        # The X layout splits the collective equally (mixer_matrix's first column).
+        cdef double c = self.M[0][0] * T
+        cdef double yaw_scale = 1.0, room, lo, hi, scale = 1.0
+        cdef double c_max = _max(c, c * (1.0 - throttle_mix) + throttle_mix * self.M[0][0] * self.mass * G)
+        cdef double best = _min(0.5 * tmax, c_max)
+        for i in range(4):
+            r[i] = self.M[i][1] * tx + self.M[i][2] * ty
+            y[i] = self.M[i][3] * tz
+        # The X layout gives every rotor the same share of the yaw torque, so one share of the
+        # demand that fits each rotor's room decides it.
+        if y[0] != 0.0:
+            for i in range(4):
+                room = tmax - (best + r[i]) if y[i] > 0.0 else best + r[i]
+                yaw_scale = _min(yaw_scale, _max(room, 0.0) / fabs(y[i]))
+            yaw_scale = _min(1.0, _max(yaw_scale, self.yaw_headroom * tmax / fabs(y[0])))
+        lo = r[0] + yaw_scale * y[0]
+        hi = lo
+        for i in range(4):
+            f[i] = r[i] + yaw_scale * y[i]
+            lo = _min(lo, f[i])
+            hi = _max(hi, f[i])
+        if hi - lo > tmax:
+            scale = tmax / (hi - lo)
+        if c_max + scale * lo < 0.0:
+            scale = -c_max / lo
+        c = _clamp(c, -scale * lo, tmax - scale * hi)
+        return (_clamp(c + scale * f[0], 0.0, tmax), _clamp(c + scale * f[1], 0.0, tmax),
+                _clamp(c + scale * f[2], 0.0, tmax), _clamp(c + scale * f[3], 0.0, tmax))

@@ -83,4 +83,5 @@ class MultirotorController(Cascade):
 _GAINS = ("pos_xy_p", "pos_z_p", "max_speed_xy_mps", "max_speed_z_mps", "accel_xy_max_mps2",
           "jerk_xy_max_mps3", "accel_z_max_mps2", "vel_xy_p", "vel_xy_i", "vel_xy_d",
           "vel_xy_imax_mps2", "vel_z_p", "vel_z_i", "angle_p", "yaw_p", "rate_rp_p", "rate_rp_i",
-          "rate_rp_d", "rate_rp_imax", "rate_yaw_p")
+          "rate_rp_d", "rate_rp_imax", "rate_yaw_p", "yaw_headroom",
+          "throttle_mix_min", "throttle_mix_max")
