@@ -26,11 +26,6 @@ def _fixed_collaborative(path):
     data = load_scenario("collaborative").model_copy(update={"randomize": None}).model_dump(mode="json")
     for u in data["uavs"]:
         u["sensors"]["estimator"] = {"preset": "ideal"}
-        if u["role"] == "tracker":
-            # Over MAVLink the tracker's return to its take-off spot does not end in a landing
-            # within this run yet (the runner stops with ok false in LAND): an open problem,
-            # docs/reproduction.md.  This test keeps the landing where it stops.
-            u["tracker"]["land_at_home"] = False
     path.write_text(yaml.safe_dump(data))
     return path
 

@@ -148,6 +148,20 @@ def test_each_lost_input_holds_then_lands(lost):
     assert inner.kinds()[-1] == "land"
 
 
+@pytest.mark.parametrize("lost", ["camera_age", "comms_age", "link_age"])
+def test_a_lost_input_lets_a_landing_go_on(lost):
+    """A peer that has landed and ended its run falls silent while this UAV comes down: holding
+    would stop the descent (the tracker, landing after the grab, hovered 10 s and the failsafe
+    then ended its run in error)."""
+    s, inner = _safe()
+    ok = {"camera_age": 0.1, "comms_age": 0.5, "link_age": 0.2}
+    assert s.supervise(0.0, **ok) == SafetyState.NORMAL
+    s.land()
+    for t in (2.0, 12.0, 30.0):
+        assert s.supervise(t, **{**ok, lost: 99.0}) == SafetyState.NORMAL
+    assert inner.kinds() == ["land"]
+
+
 def test_recovery_before_the_land_timeout_gives_the_mission_back():
     s, inner = _safe()
     s.supervise(0.0, camera_age=5.0)

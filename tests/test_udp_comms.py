@@ -216,6 +216,21 @@ def test_only_listed_uavs_keep_the_lost_comms_failsafe_quiet():
         op.close()
 
 
+def test_peers_that_flew_and_said_they_are_down_are_no_longer_a_link_to_watch(pair):
+    a, b = pair
+    def status(t, armed):
+        a.send(t, "tracker", PeerStatus(t, "tracker", "track_ball" if armed else "done", armed))
+        receive_until(b, "grabber", t=t, timeout=0.2)
+    status(1.0, False)       # on the ground before its take-off: its silence would be a loss
+    assert not b.uav_peers_landed()
+    status(2.0, True)
+    assert not b.uav_peers_landed()
+    status(3.0, False)       # landed after flying: its run ends
+    assert b.uav_peers_landed()
+    status(4.0, True)        # in the air again
+    assert not b.uav_peers_landed()
+
+
 def test_rate_limit_and_disabled_link(pair):
     a, b = pair
     a.max_rate_hz = 5

@@ -147,6 +147,11 @@ class UdpBus:
         # The addresses whose aborts await an acknowledgement (a dict for its order, one entry each).
         self._ack_to: dict[tuple[str, int], None] = {}
         self.last_rx_t = -math.inf
+        # The UAVs heard from, those heard saying they are in the air, and those of these that
+        # have since said they are down.
+        self._heard: set[str] = set()
+        self._flown: set[str] = set()
+        self._down: set[str] = set()
         self.aborts: list[OperatorAbort] = []
 
     # ------------------------------------------------------------------ MessageBus interface
@@ -317,6 +322,9 @@ class UdpBus:
             return
         if sender.role in UAV_ROLES:
             self.last_rx_t = t
+            self._heard.add(sender.name)
+            if isinstance(msg, PeerStatus):
+                self._note_status(msg)
         if isinstance(msg, Hello):
             return
         if isinstance(msg, OperatorAbort):
@@ -324,6 +332,18 @@ class UdpBus:
             self._ack_to[addr] = None
             _forget_oldest(self._ack_to)
         self._deliver(self._localise(msg, env, t), sender.name)
+
+    def _note_status(self, msg: PeerStatus) -> None:
+        if msg.armed:
+            self._flown.add(msg.sender)
+            self._down.discard(msg.sender)
+        elif msg.sender in self._flown:
+            self._down.add(msg.sender)
+
+    def uav_peers_landed(self) -> bool:
+        """Every UAV heard from has flown and said since that it is down: its silence is the
+        end of its mission, not a lost link."""
+        return bool(self._heard) and self._down == self._heard
 
     def _hello(self, addr: tuple[str, int], t: float) -> None:
         now = time.monotonic()

@@ -46,6 +46,9 @@ _STALL_WALL_S = 0.5
 # After a stall, the MAVLink reader's backlog (a few seconds of 50 Hz telemetry) drains in
 # milliseconds; this much wall time covers a loaded computer.
 _STALL_SETTLE_WALL_S = 0.2
+# The mission's last status goes out this many times: one lost datagram would otherwise leave
+# a peer still flying to take this UAV's end for a lost link, hold and land where it is.
+_FINAL_STATUS_REPEATS = 3
 
 
 @dataclass
@@ -392,9 +395,11 @@ class OnboardRunner:
             cam_t = [c.last_frame_t for c in self.cams.values()]
             camera_age = (t - min(cam_t)) if cam_t and all(math.isfinite(x) for x in cam_t) else \
                 (t - t_start if cam_t else None)
+            # Lost comms counts once the other UAVs have been heard from, and no longer once
+            # all of them have said they flew and are down (a landed peer's runner ends).
+            comms_watched = watch_comms and math.isfinite(bus.last_rx_t) and not bus.uav_peers_landed()
             safe.supervise(t, camera_age=None if self.dry_run else camera_age,
-                           # Lost comms counts once the other UAVs have been heard from.
-                           comms_age=(t - bus.last_rx_t) if watch_comms and math.isfinite(bus.last_rx_t) else None,
+                           comms_age=(t - bus.last_rx_t) if comms_watched else None,
                            link_age=vehicle.link_age() if mav else None,
                            pilot_override=bool(getattr(vehicle, "pilot_override", False)))
             err = getattr(vehicle, "error", None)
@@ -409,11 +414,14 @@ class OnboardRunner:
                 lt, text = agent.log[n_log]
                 n_log += 1
                 log.info("%s: mission %.2f s: %s", self.uav.name, lt, text)
-            if not self.dry_run and t >= next_status:
-                next_status = t + 1.0
-                bus.send(t, self.uav.name, PeerStatus(t, self.uav.name, self._state_label(),
-                                                      vehicle.mode() not in (FlightMode.DISARMED, FlightMode.LANDED)))
             landed = vehicle.mode() in (FlightMode.LANDED, FlightMode.DISARMED)
+            if not self.dry_run and (t >= next_status or agent.done):
+                next_status = t + 1.0
+                # The last one, sent as the mission ends, tells the peers this UAV is down, so
+                # that its silence afterwards is not a lost link to them; sent more than once
+                # as a datagram may be lost.
+                for _ in range(_FINAL_STATUS_REPEATS if agent.done else 1):
+                    bus.send(t, self.uav.name, PeerStatus(t, self.uav.name, self._state_label(), not landed))
             if agent.done:
                 break
             if safe.safety_state in (SafetyState.LANDING, SafetyState.ABORTED, SafetyState.PILOT):

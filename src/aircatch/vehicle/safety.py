@@ -15,7 +15,7 @@ Failsafes (:meth:`SafeVehicle.supervise`, called by the runner every loop with t
 last camera frame, the last message from the other UAVs and the last autopilot heartbeat):
 any of them lost while flying -> mission commands are dropped and the vehicle holds; still lost
 ``land_after_s`` later -> it lands (latched).  Recovering before that gives the mission back.
-Before take-off a lost input refuses the take-off.  An operator abort (latched) lands or
+A vehicle already landing goes on landing.  Before take-off a lost input refuses the take-off.  An operator abort (latched) lands or
 returns to launch at once; a pilot taking over (another flight mode) makes the layer drop every
 mission command without fighting the pilot.
 
@@ -136,7 +136,9 @@ class SafeVehicle(Vehicle):
         self.active = lost
         if self.safety_state == SafetyState.LANDING:
             return self.safety_state
-        flying = self._flying()
+        # A landing goes on, as ArduCopter's failsafes let LAND continue: holding would keep in
+        # the air a vehicle that is coming down anyway.
+        flying = self._flying() and self.inner.mode() != FlightMode.LAND
         if lost and flying:
             if self.safety_state == SafetyState.NORMAL:
                 self.safety_state = SafetyState.HOLD
