@@ -97,6 +97,8 @@ class Agent:
         self.home: np.ndarray | None = None
         # The level velocity the return to it commanded last (m/s, world); None: not returning.
         self._home_cmd: np.ndarray | None = None
+        # When the landing stopped going home and began to look for a clear way down (s).
+        self._landing_from: float | None = None
 
     def take_off_once(self, altitude_m: float) -> None:
         """Arm and take off, the first time only: the states that wait on the climb call it
@@ -248,7 +250,29 @@ class Agent:
             return np.zeros(3)
         return None
 
-    def home_velocity(self, t: float, st: VehicleState, accel_mps2: float, speed_mps: float) -> np.ndarray | None:
+    def return_and_land(self, t: float, st: VehicleState, brake_mps2: float, home_speed_mps: float | None,
+                        way_out_timeout_s: float, climb_mps: float = 0.0,
+                        track: tuple[np.ndarray, np.ndarray] | None = None,
+                        track_clearance_m: float = 0.0) -> bool:
+        """One step of the way down at the mission's end; True once LAND has been sent.  Back
+        over the take-off spot first (:meth:`home_velocity`, climbing at ``climb_mps``) unless
+        ``home_speed_mps`` is None (not asked for, or its time is up), then level out of the
+        columns that the descent must not come down in (:meth:`landing_way_out`) for at most
+        ``way_out_timeout_s``, then LAND."""
+        if self._landing_from is None:
+            v_home = None if home_speed_mps is None else self.home_velocity(st, brake_mps2, home_speed_mps)
+            if v_home is not None:
+                self.move_level(t, st, v_home, climb_mps)
+                return False
+            self._landing_from = t
+        v_out = self.landing_way_out(t, st, brake_mps2, track, track_clearance_m)
+        if v_out is not None and t - self._landing_from <= way_out_timeout_s:
+            self.move_level(t, st, v_out)
+            return False
+        self.vehicle.land()
+        return True
+
+    def home_velocity(self, st: VehicleState, accel_mps2: float, speed_mps: float) -> np.ndarray | None:
         """The level world velocity (m/s) back over the take-off spot, None once there and
         stopped.  A landing beside the scene's objects is one the downward rangefinder cannot
         judge (collaborative_decoys: the tracker's legs on the 0.5 m box, the grabber's on the

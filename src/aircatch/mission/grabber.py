@@ -141,7 +141,6 @@ class GrabberAgent(Agent):
         self._stray_closed_s = 0.0
         self._search_origin = None
         # When the landing after the grab began to clear the way down (s; None: not yet).
-        self._landing_from: float | None = None
         # The ball as a thing to brake short of (Agent.keep_off): at the minimum tracking range,
         # on the separation guard's braking curve.  A transit flown at the autopilot's 5 m/s
         # onto a ball coming the other way met it at 7 m/s of closing 9 m out, as the body
@@ -599,23 +598,14 @@ class GrabberAgent(Agent):
             self._arm_out_since = None
             down = max(stop, self.mc.egress_sink_s) + 3.0
             if since > down:
-                if self._landing_from is None:
-                    # Back over the take-off spot first, at the egress's gentle braking.
-                    v_home = self.home_velocity(t, st, self.mc.egress_decel_mps2, self.mc.return_speed_mps) \
-                        if self.mc.land_at_home else None
-                    if v_home is not None and since < down + self.mc.return_timeout_s:
-                        self.move_level(t, st, v_home)
-                        return
-                    self._landing_from = t
-                # The descent is the autopilot's, which no guard filters: first level out of a
-                # peer's column (collaborative trial 96: the grabber, carried on at the target's
-                # speed, landed 2.0 m beside the tracker coming down over the target).
-                v_out = self.landing_way_out(t, st, self.mc.egress_decel_mps2)
-                if v_out is not None and t < self._landing_from + _CLEAR_LANDING_TIMEOUT_S:
-                    self.move_level(t, st, v_out)
-                    return
-                self.vehicle.land()
-                self.set_state(t, GrabberState.LAND)
+                # Back over the take-off spot first, at the egress's gentle braking; then, as
+                # the descent is the autopilot's, which no guard filters, out of a peer's column
+                # (collaborative trial 96: the grabber, carried on at the target's speed, landed
+                # 2.0 m beside the tracker coming down over the target).
+                home = self.mc.land_at_home and since < down + self.mc.return_timeout_s
+                if self.return_and_land(t, st, self.mc.egress_decel_mps2,
+                                        self.mc.return_speed_mps if home else None, _CLEAR_LANDING_TIMEOUT_S):
+                    self.set_state(t, GrabberState.LAND)
 
     def _clear_rod(self, t, st, since: float) -> None:
         """After the grab: brake gently relative to the target (the basket's floor holds the

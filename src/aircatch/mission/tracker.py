@@ -78,7 +78,6 @@ class TrackerAgent(Agent):
         self.grab_reported = False
         self._landing = False
         # When the landing began to clear the way down (s; None: not yet).
-        self._landing_from: float | None = None
         # The target's position and velocity (m, m/s, world) before the grab, kept at its report ...
         self._target_track: tuple[np.ndarray, np.ndarray] | None = None
         # ... from the ball's estimates at its sightings (t, p, v) over the look-back.
@@ -228,24 +227,15 @@ class TrackerAgent(Agent):
 
     def _land(self, t, st, view) -> None:
         if not self._landing:
-            brake = self.cfg.separation.braking_decel_mps2
-            if self._landing_from is None:
-                # Back over the take-off spot first, at the search's height: above the target
-                # drone's highest, which it may cross on the way.
-                v_home = self.home_velocity(t, st, brake, self.tc.return_speed_mps) if self.tc.land_at_home else None
-                if v_home is not None and t - self.state_since < self.tc.return_timeout_s:
-                    climb = _FLOOR_GAIN_PER_S * (self.tc.takeoff_altitude_m - st.p_W[2])
-                    g = self.cfg.guidance
-                    self.move_level(t, st, v_home, max(-g.max_climb_mps, min(g.max_climb_mps, climb)))
-                    return
-                self._landing_from = t
-            v_out = self.landing_way_out(t, st, brake, self._target_track, self.tc.landing_track_clearance_m)
-            if v_out is None or t - self._landing_from > self.tc.clear_landing_timeout_s:
-                self.vehicle.land()
-                self._landing = True
-            else:
-                # Level out of the way, then to a stop, before the descent.
-                self.move_level(t, st, v_out)
+            # Back over the take-off spot first, at the search's height: above the target
+            # drone's highest, which it may cross on the way.
+            home = self.tc.land_at_home and t - self.state_since < self.tc.return_timeout_s
+            g = self.cfg.guidance
+            climb = _FLOOR_GAIN_PER_S * (self.tc.takeoff_altitude_m - st.p_W[2])
+            climb = max(-g.max_climb_mps, min(g.max_climb_mps, climb))
+            self._landing = self.return_and_land(
+                t, st, self.cfg.separation.braking_decel_mps2, self.tc.return_speed_mps if home else None,
+                self.tc.clear_landing_timeout_s, climb, self._target_track, self.tc.landing_track_clearance_m)
             return
         if self.vehicle.mode() == FlightMode.LANDED:
             self.set_state(t, TrackerState.DONE)
