@@ -105,10 +105,14 @@ class ScriptedCamera:
         return CameraObservation(t, self.name, dets, K, R_BC_FORWARD, np.zeros(3), R_WB=np.eye(3), p_WB=np.zeros(3))
 
 
+# The landing's look round its footprint off, for the tests of what comes before it.
+NO_SURVEY = {"survey_radius_m": 0.0}
+
+
 def _grabber(make_scenario, body_visible, ee_visible, r_body=lambda t: 3.5, r_ee=lambda t: 1.5,
-             wait=True, y=lambda t: 0.0, body_camera=None, **mission):
+             wait=True, y=lambda t: 0.0, body_camera=None, landing=None, **mission):
     sc = make_scenario(uavs=[{"name": "grabber", "role": "grabber", "manipulator": {},
-                              "grabber": {"time_limit_s": 60.0, **mission},
+                              "grabber": {"time_limit_s": 60.0, **mission}, "landing": landing or {},
                               "cameras": [{"name": "body", "position_m": [0.1, 0, 0.2]},
                                           {"name": "ee", "mount": "end_effector"}]}],
                        comms=CommsConfig(drop_rate=0.0, latency_jitter_s=0.0).model_dump())
@@ -278,7 +282,7 @@ def test_a_ball_that_falls_into_the_basket_while_tracking_is_a_capture(make_scen
     assert agent.outcome == GrabberOutcome.CAPTURED and agent.state == GrabberState.EGRESS
     assert any(isinstance(m, GrabReport) and m.grabbed for m in bus.receive(t + 1.0, "tracker"))
     assert veh.commands[-1].v_B[2] < 0.0
-    _run(agent, veh, t, t + 10.0)
+    _run(agent, veh, t, t + 40.0)  # the egress, then the look round the landing spot
     assert veh.landed_called and agent.state == GrabberState.DONE
 
 
@@ -553,7 +557,8 @@ def test_a_run_in_with_the_ball_drifting_off_its_line_is_abandoned(make_scenario
 def test_after_the_grab_the_grabber_levels_out_of_a_peers_column_before_it_lands(make_scenario):
     # The autopilot's descent is filtered by no guard: with the tracker 1.5 m beside it (coming
     # down over the target, collaborative trial 96), the grabber first moves level away from it.
-    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False)
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False,
+                               landing=NO_SURVEY)
     t = _run(agent, veh, 0.0, 10.0)
     assert agent.state == GrabberState.APPROACH
     veh.switch = True
@@ -581,7 +586,8 @@ def test_after_the_grab_the_grabber_does_not_come_down_on_a_roof(make_scenario):
     # The rangefinder sees something 3 m under a grabber 6 m over the EKF's origin: a building's
     # roof (collaborative_decoys: a capture, then a landing on the red roof).  It moves back
     # level until the ground is under it, half a second more, and lands.
-    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False)
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False,
+                               landing=NO_SURVEY)
     t = _run(agent, veh, 0.0, 10.0)
     veh.switch = True
     t = _run(agent, veh, t, t + 0.6)
@@ -603,7 +609,8 @@ def test_after_the_grab_the_grabber_does_not_come_down_on_a_roof(make_scenario):
 def _egress_until_landing(make_scenario, v_W=(0.0, 0.0, 0.0), moving_from=0.0, until=40.0):
     """A grabber after its grab that lands where it stops, its vehicle moving at ``v_W`` from
     ``moving_from`` (s): when LAND was sent (None: not by ``until``), the agent and the vehicle."""
-    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False)
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False,
+                               landing=NO_SURVEY)
     t = _run(agent, veh, 0.0, 10.0)
     veh.switch = True
     while not veh.landed_called and t < until:
@@ -717,3 +724,36 @@ def test_told_to_the_grabber_flies_back_gently_after_the_grab_and_lands_where_it
     assert max(np.hypot(c.v_B[0], c.v_B[1]) for c in back) <= mc.return_speed_mps + 1e-6
     steps = [np.hypot(*(b.v_B - a.v_B)[:2]) for a, b in zip(back, back[1:]) if b.t > a.t]
     assert max(steps) <= mc.egress_decel_mps2 * agent.dt + 1e-6
+
+
+@pytest.mark.parametrize("survey", [True, False])
+def test_the_grabber_looks_round_its_landing_spot_and_moves_off_a_roof_edge_beside_it(make_scenario, survey):
+    # Stopped 0.5 m beside a roof its rangefinder had not passed over, the grabber came down with
+    # a leg on the edge (collaborative_decoys 150).  Flown round the spot at the survey's radius,
+    # the rangefinder sees the roof; the grabber moves away from where it saw it and lands
+    # farther from the edge than its basket and propellers reach (0.7 m).
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False,
+                               landing=None if survey else NO_SURVEY)
+    flying = FlyingVehicle()
+    flying.__dict__.update(veh.__dict__)
+    agent.vehicle = flying
+    t = _run(agent, flying, 0.0, 10.0)
+    assert agent.state == GrabberState.APPROACH
+    flying.switch = True
+    edge = {}
+
+    def fly(tt):
+        if flying.landed_called:
+            return
+        flying.fly(0.01)
+        if "y" not in edge and agent._landing_from is not None:
+            edge["y"] = flying.p[1] + 0.5  # the roof's edge, 0.5 m to the left of where it stops
+    flying.lidar_altitude = lambda: flying.p[2] - (3.0 if "y" in edge and flying.p[1] > edge["y"] else 0.0)
+    while not flying.landed_called and t < 90.0:
+        t = _run(agent, flying, t, t + 0.01, before=fly)
+    assert flying.landed_called and "y" in edge
+    clear = edge["y"] - flying.p[1]
+    if survey:
+        assert clear > agent.cfg.landing.survey_radius_m - 0.1
+    else:
+        assert clear == pytest.approx(0.5, abs=0.05)

@@ -191,3 +191,26 @@ def test_a_peers_report_waits_while_we_see_the_ball_and_carries_the_estimate_onc
         per.ingest(_obs(t_k, [], checked=False))
     assert per.world.frame == "tracker"
     assert np.linalg.norm(per.world.estimate(t_k)[0] - reported) < 0.05
+
+
+def test_a_ball_well_below_the_lowest_the_rules_let_it_hang_is_refuted_and_one_just_above_is_kept():
+    """The rules put the ball no lower than 5.4 m above the ground (the target's lowest
+    altitude less the rod): a red ball on a 3.5 m pole, its drone above a close camera's frame,
+    is kept out of the world filter and refuted after the hanging check's patience.  The
+    ground under the UAV is given in the estimate's frame: 0.5 m of EKF height error moves the
+    ground and the ball together."""
+    for offset in (0.0, 0.5):
+        per = BallPerception(BALL_D, lowest_ball_m=5.4)
+        pole_ball = np.array([6.0, 0.0, 3.62 + offset])
+        for k in range(int(0.8 / DT)):
+            view = per.ingest(_obs(k * DT, [_det(k * DT, pole_ball)], checked=False), ground_z_W=offset)
+        assert view.seen and not view.fused and per.refuted == 0 and not per.world.initialised
+        for k in range(int(0.8 / DT), int(1.6 / DT)):
+            view = per.ingest(_obs(k * DT, [_det(k * DT, pole_ball)], checked=False), ground_z_W=offset)
+        assert per.refuted == 1 and not view.seen
+    # The ball itself, hanging at the lowest the rules allow and seen 0.5 m low through the
+    # height error, is fused.
+    per = BallPerception(BALL_D, lowest_ball_m=5.4)
+    for k in range(int(2.0 / DT)):
+        view = per.ingest(_obs(k * DT, [_det(k * DT, np.array([6.0, 0.0, 4.9]))], checked=False))
+    assert view.seen and view.fused and per.refuted == 0

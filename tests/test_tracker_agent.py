@@ -143,7 +143,8 @@ def test_a_tracker_in_the_autopilots_descent_claims_the_right_of_way(make_scenar
         if t == 2.0:
             bus.send(t, "grabber", GrabReport(t, "grabber", True, 1))
 
-    _fly(agent, veh, 4.0, before=before)
+    # After the look round its landing spot (its survey's deadline: this vehicle does not move).
+    _fly(agent, veh, 30.0, before=before)
     assert agent.state == TrackerState.LAND and veh.landed_called and agent.right_of_way
 
 

@@ -853,6 +853,23 @@ class SeparationConfig(StrictModel):
     stale_s: Pos = 2.0
 
 
+class LandingCheckConfig(StrictModel):
+    """The look at a landing spot's footprint with the downward rangefinder before LAND
+    (mission/landing_survey.py)."""
+
+    # Radius flown round the spot (m; 0: no survey): the grabber's retracted basket reaches
+    # 0.7 m ahead of its centre, its propellers 0.4 m.
+    survey_radius_m: NonNeg = 0.8
+    # Speed along the survey's path (m/s), at most: round the circle it turns at no more than
+    # half the UAV's gentle braking a (the grabber's egress deceleration), sqrt(a r / 2).
+    survey_speed_mps: Annotated[Float, Field(gt=0, le=3.0)] = 0.8
+    # A spot is taken this much farther (m) from where an object was seen than the survey's
+    # radius: the next survey's circle then passes clear of that object's edge.
+    clearance_margin_m: Pos = 0.5
+    # Surveys before the UAV lands anyway (each followed by a way out when it saw something).
+    max_surveys: Annotated[Int, Field(ge=1, le=5)] = 2
+
+
 class UavConfig(StrictModel):
     name: Identifier
     role: Role = Role.IDLE
@@ -868,6 +885,7 @@ class UavConfig(StrictModel):
     cameras: tuple[CameraConfig, ...] = ()
     grabber: GrabberMissionConfig = GrabberMissionConfig()
     tracker: TrackerMissionConfig = TrackerMissionConfig()
+    landing: LandingCheckConfig = LandingCheckConfig()
     separation: SeparationConfig = SeparationConfig()
 
     @model_validator(mode="after")

@@ -83,7 +83,7 @@ class MissionRun:
         w = self.sim.world
         streams = np.random.SeedSequence([self.sim.seed, 1]).spawn(1 + 2 * len(scenario.uavs))
         self.bus = MessageBus(scenario.comms, np.random.default_rng(streams[0]))
-        know = TargetKnowledge(scenario.target.rod.ball_diameter_m, scenario.target.rod.rod_length_m)
+        know = TargetKnowledge.from_scenario(scenario)
         from aircatch.world.cameras import CameraRig
 
         self.rig = CameraRig(w)

@@ -15,11 +15,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from aircatch.config.models import SeparationConfig, UavConfig
+from aircatch.config.models import Scenario, SeparationConfig, UavConfig
 from aircatch.guidance.ball_feedforward import BallFeedForward
 from aircatch.guidance.image_pd import ImageTarget
 from aircatch.messages import BodyVelocityCommand, PeerState, PositionCommand, VehicleState
 from aircatch.mission.comms import MessageBus
+from aircatch.mission.landing_survey import LandingSurvey
 from aircatch.mission.separation import PeerPrediction, PeerTable, guard_velocity, landing_escape
 from aircatch.perception.cascade import CascadeParams
 from aircatch.perception.ball_perception import BallPerception, CameraView
@@ -37,6 +38,19 @@ class TargetKnowledge:
     # Width of the target drone as the drone detector's box sees it (m): the cascade's value
     # (a Mavic with its propellers, over its headings), so both read the same box alike.
     drone_width_m: float = CascadeParams.drone_width_m
+    # The lowest the ball's centre hangs above the ground (m): the target's lowest altitude less
+    # the rod and the ball's radius; None where nothing is known of it.
+    lowest_ball_m: float | None = None
+
+    @classmethod
+    def from_scenario(cls, sc: Scenario) -> TargetKnowledge:
+        """What the task's rules give: the rod, the ball and the band the target flies in (the
+        drawn altitudes' lowest where the scenario draws them, else its pattern's height)."""
+        rod = sc.target.rod
+        drawn = sc.randomize.target.altitude_m if sc.randomize is not None else None
+        lowest_target = drawn[0] if drawn is not None else sc.target.pattern.center_m[2]
+        return cls(rod.ball_diameter_m, rod.rod_length_m,
+                   lowest_ball_m=lowest_target - rod.rod_length_m - 0.5 * rod.ball_diameter_m)
 
 
 # Something under us this much above the ground at the EKF's origin (m), by the downward
@@ -75,7 +89,10 @@ class Agent:
         self.bus = bus
         self.know = knowledge
         self.dt = 1.0 / guidance_rate_hz
-        self.perception = BallPerception(knowledge.ball_diameter_m)
+        self.perception = BallPerception(knowledge.ball_diameter_m, lowest_ball_m=knowledge.lowest_ball_m)
+        # Where the ground is under this UAV (m, world z as estimated): its height less the
+        # rangefinder's where that sees the ground, the EKF's origin before.
+        self._ground_z_W = 0.0
         self.bus.register(self.name)
         self._next_guidance = 0.0
         self.last_command: BodyVelocityCommand | None = None
@@ -99,6 +116,11 @@ class Agent:
         self._home_cmd: np.ndarray | None = None
         # When the landing stopped going home and began to look for a clear way down (s).
         self._landing_from: float | None = None
+        # The landing's look at its footprint under way, how many have been flown, and where
+        # they saw objects (m, world).
+        self._survey: LandingSurvey | None = None
+        self._surveys = 0
+        self._objects_seen: list[np.ndarray] = []
 
     def take_off_once(self, altitude_m: float) -> None:
         """Arm and take off, the first time only: the states that wait on the climb call it
@@ -111,7 +133,7 @@ class Agent:
         for cam in self.cameras.values():
             obs = cam.observe(t)
             if obs is not None:
-                view = self.perception.ingest(obs)
+                view = self.perception.ingest(obs, self._ground_z_W)
                 # Only sightings the world filter took: a disputed one may be a decoy's.
                 if view.seen and view.fused:
                     self.ball_ff.observe(obs.t, view.estimate.p_W, view.estimate.cov_W, self.perception.world)
@@ -123,6 +145,9 @@ class Agent:
             self._next_guidance += self.dt
             st = self.vehicle.state()
             self.ball_ff.own_state(st)
+            lidar = self.vehicle.lidar_altitude()
+            if math.isfinite(lidar) and not self._object_below(st):
+                self._ground_z_W = st.p_W[2] - lidar
             if self.home is None:
                 self.home = np.array(st.p_W, float)
             self.begin_step(t)
@@ -232,13 +257,10 @@ class Agent:
         ``brake_mps2``: told to stop at once from the target's 1.4 m/s, the grabber pitched up
         27 deg, its velocity loop overshot to 1.6 m/s backwards, and it came down on the roof
         it had just left (collaborative_decoys 65)."""
-        sep = self.cfg.separation
-        peers = [q.p_W for q in self.peers.predictions(t)] if sep.enabled else []
-        away = landing_escape(st.p_W, st.yaw, peers, sep.guard_distance_m, track, track_clearance_m,
-                              self._ground_below(t, st))
-        if away is not None:
+        push = self._landing_push(t, st, track, track_clearance_m, objects=True)
+        if push is not None:
             self._braking = None
-            return sep.max_push_mps * away
+            return push
         if self._braking is None:
             self._braking = (t, np.array([st.v_W[0], st.v_W[1], 0.0]))
         t0, v0 = self._braking
@@ -250,6 +272,18 @@ class Agent:
             return np.zeros(3)
         return None
 
+    def _landing_push(self, t: float, st: VehicleState, track: tuple[np.ndarray, np.ndarray] | None,
+                      track_clearance_m: float, objects: bool) -> np.ndarray | None:
+        """The push out of :func:`landing_escape`'s columns (m/s, world), None where clear; with
+        ``objects``, the scene's objects count too: the one under us now and those the landing's
+        surveys saw."""
+        sep, lc = self.cfg.separation, self.cfg.landing
+        peers = [q.p_W for q in self.peers.predictions(t)] if sep.enabled else []
+        away = landing_escape(st.p_W, st.yaw, peers, sep.guard_distance_m, track, track_clearance_m,
+                              self._ground_below(t, st) if objects else True,
+                              self._objects_seen if objects else [], lc.survey_radius_m + lc.clearance_margin_m)
+        return None if away is None else sep.max_push_mps * away
+
     def return_and_land(self, t: float, st: VehicleState, brake_mps2: float, home_speed_mps: float | None,
                         way_out_timeout_s: float, climb_mps: float = 0.0,
                         track: tuple[np.ndarray, np.ndarray] | None = None,
@@ -258,17 +292,45 @@ class Agent:
         over the take-off spot first (:meth:`home_velocity`, climbing at ``climb_mps``) unless
         ``home_speed_mps`` is None (not asked for, or its time is up), then level out of the
         columns that the descent must not come down in (:meth:`landing_way_out`) for at most
-        ``way_out_timeout_s``, then LAND."""
+        ``way_out_timeout_s``, then a look at the footprint (:mod:`aircatch.mission.landing_survey`):
+        an object seen there sends the UAV out of the way again, and at most
+        ``landing.max_surveys`` looks later it lands."""
         if self._landing_from is None:
             v_home = None if home_speed_mps is None else self.home_velocity(st, brake_mps2, home_speed_mps)
             if v_home is not None:
                 self.move_level(t, st, v_home, climb_mps)
                 return False
             self._landing_from = t
-        v_out = self.landing_way_out(t, st, brake_mps2, track, track_clearance_m)
-        if v_out is not None and t - self._landing_from <= way_out_timeout_s:
-            self.move_level(t, st, v_out)
-            return False
+        lc = self.cfg.landing
+        if self._survey is not None:
+            # Round the spot the rangefinder passes over whatever is near: the survey takes
+            # note of it; a peer or the target's track still sends the UAV out of the way first.
+            push = self._landing_push(t, st, track, track_clearance_m, objects=False)
+            if push is not None:
+                self._survey = None
+                self.move_level(t, st, push)
+                return False
+        else:
+            v_out = self.landing_way_out(t, st, brake_mps2, track, track_clearance_m)
+            if v_out is not None and t - self._landing_from <= way_out_timeout_s:
+                self.move_level(t, st, v_out)
+                return False
+            if v_out is None and lc.survey_radius_m > 0.0 and self._surveys < lc.max_surveys:
+                self._survey = LandingSurvey(lc, st.p_W, st.yaw, t, brake_mps2, self.dt, st.v_W)
+        if self._survey is not None:
+            self._survey.note(st.p_W, self.vehicle.lidar_altitude(), self._object_below(st))
+            v = self._survey.velocity(t, st.p_W)
+            if v is not None:
+                self.move_level(t, st, v)
+                return False
+            self._surveys += 1
+            seen, self._survey = self._survey.objects, None
+            if seen:
+                # Out of the way of what it saw, on a way out of its own time.
+                self._objects_seen += seen
+                self._landing_from = t
+                self._braking = None
+                return False
         self.vehicle.land()
         return True
 
@@ -307,13 +369,17 @@ class Agent:
         ground (no more than ``_OBJECT_BELOW_M`` short of our height over the EKF's origin) for
         ``_GROUND_SEEN_S`` since it last saw an object there.  Without a reading (out of range,
         none fitted) there is nothing to tell, and the way counts as clear."""
-        lidar = self.vehicle.lidar_altitude()
-        if math.isfinite(lidar) and lidar < st.p_W[2] - _OBJECT_BELOW_M:
+        if self._object_below(st):
             self._ground_seen_since = None
             return False
         if self._ground_seen_since is None:
             self._ground_seen_since = t
         return t - self._ground_seen_since >= _GROUND_SEEN_S
+
+    def _object_below(self, st: VehicleState) -> bool:
+        """The rangefinder sees something standing on the ground under this UAV (a roof, a box)."""
+        lidar = self.vehicle.lidar_altitude()
+        return math.isfinite(lidar) and lidar < st.p_W[2] - _OBJECT_BELOW_M
 
     def keep_off(self, t: float) -> tuple[list[PeerPrediction], SeparationConfig] | None:
         """Things other than our peers that this UAV closes on no faster than it can brake, in

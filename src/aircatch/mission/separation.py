@@ -128,17 +128,20 @@ _NO_OFFSET_M = 1e-6
 
 def landing_escape(p_W: np.ndarray, yaw: float, peers_p_W: list[np.ndarray], peer_clearance_m: float,
                    track: tuple[np.ndarray, np.ndarray] | None, track_clearance_m: float,
-                   ground_below: bool = True) -> np.ndarray | None:
+                   ground_below: bool = True, objects_W: list[np.ndarray] = (),
+                   object_clearance_m: float = 0.0) -> np.ndarray | None:
     """Unit level direction (world, (3,)) for a UAV at ``p_W`` heading ``yaw`` to move in before
     it descends, or None when its column is clear: no peer (positions ``peers_p_W``) within
     ``peer_clearance_m`` of it horizontally, ``track`` (the target's position and velocity, m and
     m/s, world) at least ``track_clearance_m`` to the side (from the point, for a target that
-    hovers), and ``ground_below`` (the rangefinder sees the ground, not a roof or a box the
-    descent would come down on).  Straight over an obstacle any way out will do: backwards, away
+    hovers), ``ground_below`` (the rangefinder sees the ground, not a roof or a box the descent
+    would come down on) and no point where the rangefinder saw an object (``objects_W``) within
+    ``object_clearance_m``.  Straight over an obstacle any way out will do: backwards, away
     from the ball."""
     back = -np.array([math.cos(yaw), math.sin(yaw)])
     away, blocked = np.zeros(2), not ground_below
     offsets = [(p_W[:2] - q[:2], peer_clearance_m) for q in peers_p_W]
+    offsets += [(p_W[:2] - q[:2], object_clearance_m) for q in objects_W]
     if track is not None:
         p0, v = track
         off = p_W[:2] - p0[:2]

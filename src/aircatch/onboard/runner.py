@@ -324,7 +324,7 @@ class OnboardRunner:
 
     def _agent(self, vehicle, cams, bus) -> Agent:
         sc, u = self.sc, self.uav
-        know = TargetKnowledge(sc.target.rod.ball_diameter_m, sc.target.rod.rod_length_m)
+        know = TargetKnowledge.from_scenario(sc)
         common = (u, vehicle, cams, bus, know, sc.sim.guidance_rate_hz)
         if self.role == Role.GRABBER:
             # The fly config's prior, else the scenario's (as the simulation flies it), else the

@@ -1,9 +1,10 @@
 """One UAV's ball perception: a Kalman track per camera, the range-and-bearing estimate of each
 track, and the world-frame filter that also takes the other UAVs' reports.
 
-A track is refuted as a decoy by either of two checks: its drone is missing where it would be
-seen (perception/hanging.py), or another UAV's fresh report puts the ball elsewhere, outside a
-gate for the two UAVs' own position errors, for as long.  The second catches what the first
+A track is refuted as a decoy by any of three checks: its drone is missing where it would be
+seen (perception/hanging.py), another UAV's fresh report puts the ball elsewhere, outside a
+gate for the two UAVs' own position errors, for as long, or it is lower above the ground than
+the task's rules let the ball hang, for as long.  The second catches what the first
 cannot: a red ball on a pole a few metres off, its "drone" above the top of the frame of a
 grabber close to it, which our grabber tracked, lined up on and ran its ring into
 (collaborative_decoys trials 3, 16, 19 and 58: lost from view after touching the pole).  The
@@ -15,6 +16,7 @@ of a second at 30 Hz) and refuse the peer.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -47,6 +49,10 @@ _PEER_GATE = chi2_ppf_3(0.999)
 # into their frame and the next sighting back.  Past it (the ball lost for longer than the
 # camera model's bursts of misses), they carry the estimate.
 _OWN_SIGHTING_FRESH_S = 0.5
+# A ball estimated this far (m) below the lowest the rules let it hang is not the target's: the
+# ground under the UAV from its rangefinder (rough ground, tilt) and the target's own height
+# hold, each a few decimetres; the scenes' pole ball stands 1.8 m below the lowest.
+_BELOW_LOWEST_MARGIN_M = 1.0
 
 
 @dataclass(frozen=True)
@@ -84,8 +90,10 @@ class BallPerception:
     """
 
     def __init__(self, ball_diameter_m: float, tracker_params: BallTrackerParams | None = None,
-                 hanging: HangingParams | None = None) -> None:
+                 hanging: HangingParams | None = None, lowest_ball_m: float | None = None) -> None:
         self.diameter = ball_diameter_m
+        # The lowest the ball hangs above the ground by the task's rules (m; None: unknown).
+        self.lowest_ball_m = lowest_ball_m
         # Below this apparent size (px) a track gives no range: a few pixels are too few for one.
         self.min_track_px = 3.0
         self.tracker_params = tracker_params
@@ -110,8 +118,12 @@ class BallPerception:
         # disputes with the time the dispute began.
         self._peer_report: BallReport | None = None
         self._disputed: dict[str, tuple[int, float]] = {}
+        # Per camera the track seen below the rules' lowest and since when.
+        self._too_low: dict[str, tuple[int, float]] = {}
 
-    def ingest(self, obs: CameraObservation) -> CameraView:
+    def ingest(self, obs: CameraObservation, ground_z_W: float = 0.0) -> CameraView:
+        """Take one camera frame; ``ground_z_W`` is where the ground is under the UAV (m, world
+        z as estimated), for the ball's height above it."""
         tracker = self._trackers.get(obs.camera)
         if tracker is None:
             tracker = self._trackers[obs.camera] = BallTracker(self.tracker_params)
@@ -142,11 +154,15 @@ class BallPerception:
             if est is not None and track.state == TrackState.CONFIRMED:
                 if self._refuted(obs, track, est, drone, R_VC):
                     track = est = None
+                elif self._below_the_lowest(est, ground_z_W):
+                    if self._refuted_after_patience(self._too_low, obs, track, est):
+                        track = est = None
                 elif not self._hanging_check(obs.camera).verified(track.track_id) and self._disputed_by_peer(obs.t, est):
-                    if self._refuted_by_peer(obs, track, est):
+                    if self._refuted_after_patience(self._disputed, obs, track, est):
                         track = est = None
                 else:
                     self._disputed.pop(obs.camera, None)
+                    self._too_low.pop(obs.camera, None)
                     self.world.update(obs.t, est.p_W, est.cov_W + _POSE_NOISE)
                     fused = True
         view = CameraView(obs, track, est, drone, R_WV, fused)
@@ -200,17 +216,30 @@ class BallPerception:
         return not same_ball(r.p_W + r.v_W * (t - r.t), r.cov_p, est.p_W, est.cov_W + _POSE_NOISE,
                              _PEER_FRAME_SIGMA_M, _PEER_GATE)
 
-    def _refuted_by_peer(self, obs: CameraObservation, track: BallTrack, est: BallEstimate) -> bool:
-        """A track disputed by the peers' reports for the hanging check's patience is a decoy;
-        the world filter, kept from its sightings, stays where it holds the peers' ball, and
-        starts afresh where it holds only our own (the decoy's before the dispute began)."""
-        tid, since = self._disputed.get(obs.camera, (None, obs.t))
+    def _below_the_lowest(self, est: BallEstimate, ground_z_W: float) -> bool:
+        """Whether the estimate puts the ball, even two sigmas higher, more than
+        ``_BELOW_LOWEST_MARGIN_M`` below the lowest the rules let it hang: a red ball on a pole
+        (collaborative_decoys: 3.6 m, the ball at 5.4 m or higher), which the grabber, close
+        under its top, cannot hold against a drone above it, and lined up on until its
+        manipulator struck the pole or the roof beside it."""
+        if self.lowest_ball_m is None:
+            return False
+        height = est.p_W[2] - ground_z_W + 2.0 * math.sqrt(max(est.cov_W[2, 2], 0.0))
+        return height < self.lowest_ball_m - _BELOW_LOWEST_MARGIN_M
+
+    def _refuted_after_patience(self, since_by_camera: dict[str, tuple[int, float]], obs: CameraObservation,
+                                track: BallTrack, est: BallEstimate) -> bool:
+        """A track held against a check (the peers' reports, the rules' lowest) for the hanging
+        check's patience is a decoy; until then its sightings are kept out of the world filter.
+        The world filter, kept from them, stays where it holds the peers' ball, and starts
+        afresh where it holds only our own (the decoy's before the check began to fail)."""
+        tid, since = since_by_camera.get(obs.camera, (None, obs.t))
         if tid != track.track_id:
             since = obs.t
-        self._disputed[obs.camera] = (track.track_id, since)
+        since_by_camera[obs.camera] = (track.track_id, since)
         if obs.t - since < self.hanging_params.refute_after_s:
             return False
-        del self._disputed[obs.camera]
+        del since_by_camera[obs.camera]
         self._remember_decoy(obs, est)
         if self.world.frame == OWN_FRAME:
             self.world = BallWorldFilter()
