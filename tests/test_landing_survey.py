@@ -12,13 +12,12 @@ from aircatch.mission.landing_survey import LandingSurvey
 DT = 0.05
 
 
-def _fly(survey, height_at=lambda p: 0.0, limit_s=60.0, flying_at_m=5.0):
+def _fly(survey, height_at=lambda p: 0.0, limit_s=60.0):
     """Fly the survey's commands exactly from the centre over ground with objects of
     ``height_at(p)`` (m) on it; the positions and commands."""
     p, t, ps, cmds = survey.centre.copy(), survey.t0, [], []
     while t < survey.t0 + limit_s:
-        h = height_at(p)
-        survey.note(p, flying_at_m - h, h > 1.5)
+        survey.note(p, height_at(p) > 0.5)
         v = survey.velocity(t, p)
         if v is None:
             return np.array(ps), np.array(cmds)
@@ -48,14 +47,12 @@ def test_the_survey_flies_round_the_footprint_within_the_braking_and_stops_over_
     assert np.hypot(*off[-1]) < 0.15 and np.linalg.norm(cmds[-1]) <= accel * DT + 1e-9
 
 
-@pytest.mark.parametrize("height", [3.15, 1.0])
-def test_an_object_seen_cuts_the_survey_short_and_brings_the_vehicle_back_over_the_centre(height):
-    """A roof (3.15 m) or a box (1 m: too low for the height test, which allows for the EKF's
-    height error, but a step in the survey's own readings) 0.5 m to the left of the spot."""
+def test_an_object_seen_cuts_the_survey_short_and_brings_the_vehicle_back_over_the_centre():
+    """A roof's edge 0.5 m to the left of the spot."""
     cfg = LandingCheckConfig()
     s = LandingSurvey(cfg, np.zeros(3), 0.0, 0.0, 0.5, DT, np.zeros(3))
     full = LandingSurvey(cfg, np.zeros(3), 0.0, 0.0, 0.5, DT, np.zeros(3))
-    ps, _ = _fly(s, height_at=lambda p: height if p[1] > 0.5 else 0.0)
+    ps, _ = _fly(s, height_at=lambda p: 3.15 if p[1] > 0.5 else 0.0)
     assert s.objects and all(q[1] > 0.5 for q in s.objects)
     assert np.hypot(*ps[-1][:2]) < 0.15
     assert len(ps) < len(_fly(full)[0]) and not full.objects

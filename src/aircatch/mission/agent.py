@@ -53,11 +53,14 @@ class TargetKnowledge:
                    lowest_ball_m=lowest_target - rod.rod_length_m - 0.5 * rod.ball_diameter_m)
 
 
-# Something under us this much above the ground at the EKF's origin (m), by the downward
-# rangefinder, is a roof or a box that a landing would come down on (collaborative_decoys: 25 of
-# 200 trials landed on the red roof's 3 m building); over the gnss preset's vertical error (up to
-# 0.9 m seen) on a flat field.
-_OBJECT_BELOW_M = 1.5
+# Something under us this much above the ground (m), by the downward rangefinder, is a roof or a
+# box that a landing would come down on (collaborative_decoys: the red roof's 3 m building, the
+# 1 m box).  The ground is where the rangefinder put it last, in the estimate's frame, followed
+# with ``_GROUND_TAU_S``: the EKF's height wanders (the gnss preset's 0.5 m over a minute, 1.5 m
+# seen), and against the EKF's origin the ground itself read as a roof for 10 s, the landing's
+# way out pushing the grabber on until it came down beside the box (collaborative_decoys 14).
+_OBJECT_ABOVE_GROUND_M = 0.5
+_GROUND_TAU_S = 2.0
 # The ground seen below for this long (s) before the way down counts as clear: at the landing
 # escape's 1.5 m/s, the propellers' reach past the roof's edge.
 _GROUND_SEEN_S = 0.5
@@ -91,8 +94,8 @@ class Agent:
         self.dt = 1.0 / guidance_rate_hz
         self.perception = BallPerception(knowledge.ball_diameter_m, lowest_ball_m=knowledge.lowest_ball_m)
         # Where the ground is under this UAV (m, world z as estimated): its height less the
-        # rangefinder's where that sees the ground, the EKF's origin before.
-        self._ground_z_W = 0.0
+        # rangefinder's where that sees the ground (None before the first reading).
+        self._ground_z_W: float | None = None
         self.bus.register(self.name)
         self._next_guidance = 0.0
         self.last_command: BodyVelocityCommand | None = None
@@ -133,7 +136,7 @@ class Agent:
         for cam in self.cameras.values():
             obs = cam.observe(t)
             if obs is not None:
-                view = self.perception.ingest(obs, self._ground_z_W)
+                view = self.perception.ingest(obs, self._ground_z_W or 0.0)
                 # Only sightings the world filter took: a disputed one may be a decoy's.
                 if view.seen and view.fused:
                     self.ball_ff.observe(obs.t, view.estimate.p_W, view.estimate.cov_W, self.perception.world)
@@ -145,9 +148,7 @@ class Agent:
             self._next_guidance += self.dt
             st = self.vehicle.state()
             self.ball_ff.own_state(st)
-            lidar = self.vehicle.lidar_altitude()
-            if math.isfinite(lidar) and not self._object_below(st):
-                self._ground_z_W = st.p_W[2] - lidar
+            self._follow_ground(st)
             if self.home is None:
                 self.home = np.array(st.p_W, float)
             self.begin_step(t)
@@ -318,7 +319,7 @@ class Agent:
             if v_out is None and lc.survey_radius_m > 0.0 and self._surveys < lc.max_surveys:
                 self._survey = LandingSurvey(lc, st.p_W, st.yaw, t, brake_mps2, self.dt, st.v_W)
         if self._survey is not None:
-            self._survey.note(st.p_W, self.vehicle.lidar_altitude(), self._object_below(st))
+            self._survey.note(st.p_W, self._object_below(st))
             v = self._survey.velocity(t, st.p_W)
             if v is not None:
                 self.move_level(t, st, v)
@@ -366,7 +367,7 @@ class Agent:
 
     def _ground_below(self, t: float, st: VehicleState) -> bool:
         """Whether the way down is clear of the scene's objects: the rangefinder has seen the
-        ground (no more than ``_OBJECT_BELOW_M`` short of our height over the EKF's origin) for
+        ground (nothing ``_OBJECT_ABOVE_GROUND_M`` above where it last put the ground) for
         ``_GROUND_SEEN_S`` since it last saw an object there.  Without a reading (out of range,
         none fitted) there is nothing to tell, and the way counts as clear."""
         if self._object_below(st):
@@ -376,10 +377,23 @@ class Agent:
             self._ground_seen_since = t
         return t - self._ground_seen_since >= _GROUND_SEEN_S
 
+    def _follow_ground(self, st: VehicleState) -> None:
+        """Follow the ground's height in the estimate's frame on the readings that see it: the
+        first is the ground the UAV stands on before its take-off."""
+        lidar = self.vehicle.lidar_altitude()
+        if not math.isfinite(lidar):
+            return
+        z = st.p_W[2] - lidar
+        if self._ground_z_W is None:
+            self._ground_z_W = z
+        elif z - self._ground_z_W <= _OBJECT_ABOVE_GROUND_M:
+            self._ground_z_W += min(1.0, self.dt / _GROUND_TAU_S) * (z - self._ground_z_W)
+
     def _object_below(self, st: VehicleState) -> bool:
         """The rangefinder sees something standing on the ground under this UAV (a roof, a box)."""
         lidar = self.vehicle.lidar_altitude()
-        return math.isfinite(lidar) and lidar < st.p_W[2] - _OBJECT_BELOW_M
+        return math.isfinite(lidar) and self._ground_z_W is not None and \
+            st.p_W[2] - lidar - self._ground_z_W > _OBJECT_ABOVE_GROUND_M
 
     def keep_off(self, t: float) -> tuple[list[PeerPrediction], SeparationConfig] | None:
         """Things other than our peers that this UAV closes on no faster than it can brake, in

@@ -25,10 +25,6 @@ _PATH_GAIN_1PS = 1.0
 # this long (s) after its path would take at full speed: LAND comes down where the vehicle stops.
 _CENTRE_REACHED_M = 0.15
 _SETTLE_S = 5.0
-# A reading this much (m) shorter than the survey's longest is something standing on the ground:
-# within the survey's few metres the arena is flat to centimetres, the vehicle holds its height
-# to a decimetre and its tilt at the survey's accelerations shortens a reading by millimetres.
-_OBJECT_STEP_M = 0.3
 # Share of the acceleration the circle's turning takes at the survey's speed: the rest keeps the
 # vehicle on it (all of it spirals out, a command that cannot turn any faster).
 _CENTRIPETAL_SHARE = 0.5
@@ -39,7 +35,7 @@ _OUT, _ROUND, _BACK = "out", "round", "back"
 class LandingSurvey:
     """One survey of the footprint round ``centre_W`` (m, world, estimated), started at ``t0``
     heading out along ``yaw`` (rad); :meth:`velocity` gives the level velocity to fly and
-    :meth:`note` takes the rangefinder's reading at each step; ``v0_W`` is the velocity the
+    :meth:`note` takes the rangefinder's verdict at each step; ``v0_W`` is the velocity the
     vehicle flies as it begins (m/s, world).
 
     The vehicle's acceleration stays within ``accel_mps2`` (the grabber carries the ball in
@@ -66,12 +62,8 @@ class LandingSurvey:
         # The latest time the survey may end (s): its path at full speed, with time to settle.
         path_m = 2.0 * self.radius + 2.0 * math.pi * self.radius
         self.deadline = t0 + path_m / self.speed + 2.0 * self.speed / accel_mps2 + _SETTLE_S
-        # The rangefinder's readings on the way (place, m world; range, m), the longest of them
-        # (the ground's), and where one was seen over something on the ground by the agent's
-        # own height test.
-        self._readings: list[tuple[np.ndarray, float]] = []
-        self._ground_m = -math.inf
-        self._marked: list[np.ndarray] = []
+        # Where the rangefinder saw something standing on the ground (m, world).
+        self.objects: list[np.ndarray] = []
 
     def _towards(self, goal: np.ndarray, p: np.ndarray) -> np.ndarray | None:
         """Velocity to ``goal`` on the braking curve, zero within reach; None once stopped there."""
@@ -119,22 +111,7 @@ class LandingSurvey:
         self._cmd = self._cmd + step
         return self._cmd.copy()
 
-    def note(self, p_W: np.ndarray, range_m: float, object_below: bool) -> None:
-        """Take the rangefinder's reading ``range_m`` (m; NaN: none) at ``p_W``, and whether
-        the agent's height test says something stands there."""
-        p = np.array([p_W[0], p_W[1], 0.0])
+    def note(self, p_W: np.ndarray, object_below: bool) -> None:
+        """Take the rangefinder's verdict at ``p_W``: something stands on the ground there."""
         if object_below:
-            self._marked.append(p)
-        if math.isfinite(range_m):
-            self._readings.append((p, range_m))
-            self._ground_m = max(self._ground_m, range_m)
-
-    @property
-    def objects(self) -> list[np.ndarray]:
-        """Where something stands on the ground (m, world): marked by the height test, or read
-        ``_OBJECT_STEP_M`` shorter than the ground elsewhere on the survey.  Against its own
-        readings a survey sees a 1 m box that the height test, which must allow for the EKF's
-        height error, takes for the ground."""
-        step = [p for p, r in self._readings if r < self._ground_m - _OBJECT_STEP_M]
-        return self._marked + step
-
+            self.objects.append(np.array([p_W[0], p_W[1], 0.0]))
