@@ -726,15 +726,19 @@ def test_told_to_the_grabber_flies_back_gently_after_the_grab_and_lands_where_it
     assert max(steps) <= mc.egress_decel_mps2 * agent.dt + 1e-6
 
 
-@pytest.mark.parametrize("survey, height, height_error", [(True, 3.15, 0.0), (True, 1.0, 1.6), (False, 3.15, 0.0)])
+@pytest.mark.parametrize("survey, height, height_error, off_the_rod_m",
+                         [(True, 3.15, 0.0, 6.0), (True, 1.0, 1.6, 6.0), (False, 3.15, 0.0, 6.0), (True, 3.15, 0.0, 0.0)])
 def test_the_grabber_looks_round_its_landing_spot_and_moves_off_a_roof_edge_beside_it(make_scenario, survey,
-                                                                                       height, height_error):
+                                                                                       height, height_error,
+                                                                                       off_the_rod_m):
     # Stopped 0.5 m beside a roof its rangefinder had not passed over, the grabber came down with
     # a leg on the edge (collaborative_decoys 150).  Flown round the spot at the survey's radius,
     # the rangefinder sees the roof; the grabber moves away from where it saw it and lands
     # farther from the edge than its basket and propellers reach (0.7 m).  A 1 m box is seen
     # too with the EKF's height 1.6 m high (1.5 m seen): the rangefinder is held against the
-    # ground it saw last, not the EKF's origin.
+    # ground it saw last, not the EKF's origin.  Under the hovering target (``off_the_rod_m``
+    # 0: the ball taken from its rod where it stops) it does not look round: the look flew a
+    # propeller into the freed rod (static 50).
     agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False,
                                landing=None if survey else NO_SURVEY)
     flying = FlyingVehicle()
@@ -752,12 +756,13 @@ def test_the_grabber_looks_round_its_landing_spot_and_moves_off_a_roof_edge_besi
             return
         flying.fly(0.01)
         if "y" not in edge and agent._landing_from is not None:
+            flying.p = flying.p + np.array([0.0, -off_the_rod_m, 0.0])  # where the egress took it
             edge["y"] = flying.p[1] + 0.5  # the roof's edge, 0.5 m to the left of where it stops
     while not flying.landed_called and t < 90.0:
         t = _run(agent, flying, t, t + 0.01, before=fly)
     assert flying.landed_called and "y" in edge
     clear = edge["y"] - flying.p[1]
-    if survey:
+    if survey and off_the_rod_m:
         assert clear > agent.cfg.landing.survey_radius_m - 0.1
     else:
         assert clear == pytest.approx(0.5, abs=0.05)

@@ -288,14 +288,16 @@ class Agent:
     def return_and_land(self, t: float, st: VehicleState, brake_mps2: float, home_speed_mps: float | None,
                         way_out_timeout_s: float, climb_mps: float = 0.0,
                         track: tuple[np.ndarray, np.ndarray] | None = None,
-                        track_clearance_m: float = 0.0) -> bool:
+                        track_clearance_m: float = 0.0, survey: bool | None = True) -> bool:
         """One step of the way down at the mission's end; True once LAND has been sent.  Back
         over the take-off spot first (:meth:`home_velocity`, climbing at ``climb_mps``) unless
         ``home_speed_mps`` is None (not asked for, or its time is up), then level out of the
         columns that the descent must not come down in (:meth:`landing_way_out`) for at most
         ``way_out_timeout_s``, then a look at the footprint (:mod:`aircatch.mission.landing_survey`):
         an object seen there sends the UAV out of the way again, and at most
-        ``landing.max_surveys`` looks later it lands."""
+        ``landing.max_surveys`` looks later it lands.  Without ``survey`` (the spot too near
+        something the look must not fly into) it lands once out of the way; with ``survey``
+        None (that something leaving) it holds there."""
         if self._landing_from is None:
             v_home = None if home_speed_mps is None else self.home_velocity(st, brake_mps2, home_speed_mps)
             if v_home is not None:
@@ -316,7 +318,11 @@ class Agent:
             if v_out is not None and t - self._landing_from <= way_out_timeout_s:
                 self.move_level(t, st, v_out)
                 return False
-            if v_out is None and lc.survey_radius_m > 0.0 and self._surveys < lc.max_surveys:
+            wanted = v_out is None and lc.survey_radius_m > 0.0 and self._surveys < lc.max_surveys
+            if wanted and survey is None:
+                self.move_level(t, st, np.zeros(3))
+                return False
+            if wanted and survey:
                 self._survey = LandingSurvey(lc, st.p_W, st.yaw, t, brake_mps2, self.dt, st.v_W)
         if self._survey is not None:
             self._survey.note(st.p_W, self._object_below(st))

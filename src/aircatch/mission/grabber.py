@@ -36,6 +36,13 @@ from aircatch.vehicle.interface import FlightMode
 # After the grab the grabber lands anyway this long (s) after it began to clear a peer's column:
 # at the guard's 1.5 m/s push, the guard distance's 4 m take under 3 s.
 _CLEAR_LANDING_TIMEOUT_S = 10.0
+# The look round the landing spot keeps this much (m) beyond the freed rod's reach: its swing
+# after the ball left it, and the two position estimates the distance is taken between.
+_ROD_SURVEY_MARGIN_M = 1.5
+# A target flying at least this fast (m/s) leaves the landing spot behind, and the look round
+# it waits for that this long at most (s): at the scenarios' slowest 1 m/s, 4 m take 4 s.
+_TARGET_LEAVING_MPS = 0.5
+_ROD_WAIT_S = 8.0
 # Body radius of our UAV and of the target drone, propellers included (m): for the clearance.
 _OWN_RADIUS = 0.36
 _TARGET_RADIUS = 0.28
@@ -120,6 +127,9 @@ class GrabberAgent(Agent):
         self.attempts = 0
         self.outcome: GrabberOutcome | None = None
         self.capture_t: float | None = None
+        self._grab_W = np.zeros(3)
+        # Since when the landing has waited for the target to leave its spot (s).
+        self._rod_wait_from: float | None = None
         # When the outcome was last sent to the other UAVs (s).
         self._grab_report_t = -math.inf
         self.min_clearance_est = math.inf
@@ -236,6 +246,10 @@ class GrabberAgent(Agent):
     def _captured(self, t: float, why: str) -> None:
         self.outcome = GrabberOutcome.CAPTURED
         self.capture_t = t
+        # Where the ball was taken from its rod (m, world): the target drone above it flies on
+        # at the velocity it had then.
+        fresh = self._fresh_estimate(t)
+        self._grab_W = np.array(fresh[0] if fresh is not None else self.vehicle.state().p_W, float)
         self._send_grab_report(t)
         self.set_state(t, GrabberState.EGRESS, why)
 
@@ -604,8 +618,25 @@ class GrabberAgent(Agent):
                 # 2.0 m beside the tracker coming down over the target).
                 home = self.mc.land_at_home and since < down + self.mc.return_timeout_s
                 if self.return_and_land(t, st, self.mc.egress_decel_mps2,
-                                        self.mc.return_speed_mps if home else None, _CLEAR_LANDING_TIMEOUT_S):
+                                        self.mc.return_speed_mps if home else None, _CLEAR_LANDING_TIMEOUT_S,
+                                        survey=self._clear_of_the_rod(t, st)):
                     self.set_state(t, GrabberState.LAND)
+
+    def _clear_of_the_rod(self, t, st) -> bool | None:
+        """Whether the look round the landing spot keeps clear of the freed rod: the target drone
+        (where the ball was taken, carried on at its velocity then) farther off horizontally
+        than the rod's length, the look's radius and a margin.  Under a hovering target the
+        look flew a propeller into the rod (static 50, 82, 88), and the grabber lands without it
+        (its descent, straight down and away from the rod's end, does not); a target flying on
+        is waited for, ``_ROD_WAIT_S`` at most (None: wait)."""
+        target = self._grab_W + self._v_target * (t - self.capture_t)
+        reach = self.know.rod_length_m + self.cfg.landing.survey_radius_m + _ROD_SURVEY_MARGIN_M
+        if math.hypot(st.p_W[0] - target[0], st.p_W[1] - target[1]) > reach:
+            return True
+        if self._rod_wait_from is None:
+            self._rod_wait_from = t
+        leaving = math.hypot(self._v_target[0], self._v_target[1]) >= _TARGET_LEAVING_MPS
+        return None if leaving and t - self._rod_wait_from < _ROD_WAIT_S else False
 
     def _clear_rod(self, t, st, since: float) -> None:
         """After the grab: brake gently relative to the target (the basket's floor holds the
