@@ -413,6 +413,16 @@ def test_no_run_in_on_a_ball_flying_away_from_the_ring_until_it_comes_back(make_
     assert 9.0 < start < 13.0
 
 
+def _learn_line(agent, samples):
+    """Feed the grabber's line course each (x, vx) of the ball for two of its persistence
+    times, as a minute of flight before the test's own."""
+    t = -60.0
+    for x, vx in samples:
+        for _ in range(2):
+            agent.course.update(t, np.array([x, 0.0, 6.0]), np.array([vx, 0.0, 0.0]))
+            t += agent.course.params.persist_s
+
+
 def test_a_run_in_from_behind_goes_ahead_when_the_lines_far_end_is_far(make_scenario):
     # The same ball receding at 0.8 m/s, on a line whose ends the grabber has seen it turn at
     # (40 m ahead and 10 m behind): the end ahead is a minute away, the run-in starts at once
@@ -422,11 +432,27 @@ def test_a_run_in_from_behind_goes_ahead_when_the_lines_far_end_is_far(make_scen
 
     agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: t < 8.0, ee_visible=lambda t: t > 7.5,
                              r_body=r, r_ee=r, wait=False)
-    for x, vx in [(-5.0, -1.0), (-10.0, -0.6), (-5.0, 1.0), (40.0, 0.6), (30.0, -1.0), (5.0, 1.0)]:
-        agent.course.update(np.array([x, 0.0, 6.0]), np.array([vx, 0.0, 0.0]))
+    _learn_line(agent, [(-5.0, -1.0), (-10.0, -0.6), (-5.0, 1.0), (40.0, 0.6), (30.0, -1.0)])
+    agent.course.update(0.0, np.array([5.0, 0.0, 6.0]), np.array([1.0, 0.0, 0.0]))
     assert agent.course.distance_to_turn(np.array([5.0, 0.0]), np.array([0.8, 0.0])) == pytest.approx(35.0)
     _run(agent, veh, 0.0, 9.0)
     assert "approach" in _states(agent)
+
+
+@pytest.mark.parametrize("end_x, goes", [(2.5, False), (-30.0, True)])
+def test_no_run_in_on_a_ball_coming_up_to_its_lines_end(make_scenario, end_x, goes):
+    # A ball coming our way at 0.6 m/s along a line whose ends the grabber has seen it turn at.
+    # With the end ahead 1.4 m beyond it as the end-effector camera takes it (2.3 s), it would
+    # slow into its turn during the run-in: the grabber holds the line.  With the end 34 m on,
+    # the run-in starts.
+    def r(t):
+        return 6.0 - 0.6 * max(t - 4.0, 0.0)
+
+    agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: t < 8.0, ee_visible=lambda t: t > 7.5,
+                             r_body=r, r_ee=r, wait=False)
+    _learn_line(agent, [(20.0, 1.0), (25.0, 0.6), (20.0, -1.0), (end_x, -0.6), (10.0, 1.0)])
+    _run(agent, veh, 0.0, 10.0)
+    assert ("approach" in _states(agent)) == goes, agent.log
 
 
 @pytest.mark.parametrize("wind, lines_up", [(None, True), ((-6.0, 0.0, 0.0), True), ((0.0, -6.0, 0.0), False),

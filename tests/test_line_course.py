@@ -39,7 +39,7 @@ def _feed(course, times, noise=0.0, rng=None):
         if noise:
             p = p + rng.normal(scale=noise, size=2)
             v = v + rng.normal(scale=noise, size=2)
-        course.update(np.r_[p, 8.0], np.r_[v, 0.0])
+        course.update(t, np.r_[p, 8.0], np.r_[v, 0.0])
 
 
 def test_the_ends_are_learned_from_two_turns_and_give_the_distance_to_go():
@@ -68,7 +68,7 @@ def test_a_figure_of_eight_or_a_circle_has_no_line():
         w = 2 * math.pi / 20.0
         p = np.array([10 * math.sin(w * t), 5 * math.sin(2 * w * t), 8.0])
         v = np.array([10 * w * math.cos(w * t), 10 * w * math.cos(2 * w * t), 0.0])
-        course.update(p, v)
+        course.update(t, p, v)
         assert course.distance_to_turn(p, v) is None
 
 
@@ -82,6 +82,37 @@ def test_a_ball_off_the_line_or_too_slow_gets_no_promise():
     assert course.distance_to_turn(p, 0.1 * v / np.linalg.norm(v)) is None
 
 
+def test_a_moments_swing_of_the_estimate_neither_resets_the_line_nor_ends_a_leg():
+    # The world estimate's velocity swings for a second now and then (the rod, a track taken up
+    # again): across the line, or the other way along it.  The ends stay as learned.
+    course = LineCourse()
+    times = np.arange(0.0, 40.0, 0.05)
+    _feed(course, times)
+    ends = course.ends
+    for t in np.arange(40.0, 70.0, 0.05):
+        p, v = _line(t)
+        if 45.0 <= t < 46.0:
+            v = np.array([-v[1], v[0]])
+        elif 55.0 <= t < 56.0:
+            v = -v
+        course.update(t, np.r_[p, 8.0], np.r_[v, 0.0])
+        if np.linalg.norm(_line(t)[1]) >= course.params.min_speed_mps:
+            assert course.distance_to_turn(*_line(t)) is not None
+    for k, e in ends.items():
+        assert np.linalg.norm(course.ends[k] - e) < 0.4
+
+
+def test_a_course_that_leaves_the_line_for_good_is_no_line():
+    course = LineCourse()
+    _feed(course, np.arange(0.0, 40.0, 0.05))
+    p, v = _line(40.0)
+    for t in np.arange(40.0, 42.0, 0.05):
+        course.update(t, np.r_[p, 8.0], np.r_[-v[1], v[0], 0.0])
+    assert course.distance_to_turn(p, v) is None and not course.ends
+
+
 def test_bad_parameters_are_refused():
     with pytest.raises(ValueError, match="line course"):
         LineCourseParams(max_off_line_deg=95.0)
+    with pytest.raises(ValueError, match="line course"):
+        LineCourseParams(persist_s=-1.0)

@@ -666,6 +666,13 @@ class GrabberMissionConfig(StrictModel):
     # speed: the run-in's 2-3 s, and the slowing before the end (v / 2a: a second from 2 m/s
     # at the pattern's 1 m/s^2), with a second to spare.
     receding_turn_clear_s: Pos = 4.5
+    # A ball coming our way or crossing is not met this long (s) before the end ahead either,
+    # where that end is known: it slows into its turn across the run-in line as well as along
+    # it, and the ring on a lagging fed-forward velocity drifts off the line (``moving`` trials
+    # 9, 95), or it stops at the basket's mouth and draws back out (151).  Its run-in is
+    # shorter: about 2 s from align_range_m at the closing speed, a second of slowing from
+    # 2 m/s, and half a second to spare.
+    turn_clear_s: Pos = 3.5
     # Nor while the ball's fast and slow velocities (terminal_velocity_filter_s and
     # ball_velocity_filter_s) differ by more than this (m/s): the ball is speeding up or
     # slowing down (out of or into a turn-round), and the run-in's fed-forward velocity lags

@@ -211,7 +211,7 @@ class GrabberAgent(Agent):
         body, ee = self.perception.view(self.body_cam), self.perception.view(self.ee_cam)
         est = self._fresh_estimate(t)
         if est is not None:
-            self.course.update(est[0], est[1])
+            self.course.update(t, est[0], est[1])
         if body is not None and body.seen:
             self._seen_body_t = t
         if ee is not None and ee.seen:
@@ -697,24 +697,30 @@ class GrabberAgent(Agent):
 
     def _ball_steady_or_coming(self, t, st) -> bool:
         """The ball flies a steady course that does not take it away from the ring, or away
-        from it along a line whose end ahead it will not reach before the run-in is done: a
-        run-in may start (config ``max_receding_mps``, ``receding_turn_clear_s``,
-        ``steady_ball_mps``)."""
+        from it along a line whose end ahead it will not reach before the run-in is done, and
+        whose end ahead, where known, it will not reach during the run-in whichever way it
+        flies: a run-in may start (config ``max_receding_mps``, ``receding_turn_clear_s``,
+        ``turn_clear_s``, ``steady_ball_mps``)."""
         v_slow = self._ball_velocity(t)
         v_fast = self._ball_velocity(t, self.mc.terminal_velocity_filter_s)
-        if self._heading_speed(st, v_slow) > self.mc.max_receding_mps and not self._turn_far(t, v_slow):
+        to_turn = self._time_to_turn(t, v_slow)
+        if self._heading_speed(st, v_slow) > self.mc.max_receding_mps:
+            if to_turn is None or to_turn < self.mc.receding_turn_clear_s:
+                return False
+        elif to_turn is not None and to_turn < self.mc.turn_clear_s:
             return False
         return math.hypot(*(v_fast - v_slow)[:2]) <= self.mc.steady_ball_mps
 
-    def _turn_far(self, t, v_ball: np.ndarray) -> bool:
-        """The ball flies along a line whose end ahead is known and at least
-        ``receding_turn_clear_s`` away at its speed (perception/line_course.py)."""
+    def _time_to_turn(self, t, v_ball: np.ndarray) -> float | None:
+        """How long (s) the ball flies on at its speed before the end of its line ahead, where
+        both ends are known (perception/line_course.py); None otherwise."""
         est = self._fresh_estimate(t)
         if est is None:
-            return False
+            return None
         to_go = self.course.distance_to_turn(est[0], v_ball)
-        speed = math.hypot(v_ball[0], v_ball[1])
-        return to_go is not None and to_go >= speed * self.mc.receding_turn_clear_s
+        if to_go is None:
+            return None
+        return to_go / math.hypot(v_ball[0], v_ball[1])
 
     def _path_error(self, t, st, v_ball: np.ndarray) -> float | None:
         """How far round the ball the stand-off still has to circle (rad), or None where it may

@@ -9,7 +9,10 @@ seen is remembered as the furthest point along the line that the ball reached in
 ended there.  Once both ends are known, the distance to the end ahead says how long the ball
 will fly on; :meth:`LineCourse.distance_to_turn` gives it, or None while the ends are not both
 known or the ball is not flying along the line (a figure of eight, a circle: no two fixed
-turn-round points, and the course is reset).
+turn-round points, and the course is reset).  A turn-round or a departure from the line counts
+once it has lasted ``persist_s``: the world estimate's velocity swings for moments (the rod, a
+track taken up again, a turn-round seen through a lagging filter), and a course that reset on
+each swing never learned its ends (``moving`` trial 95: reset 17 times in 75 s).
 
 Written here rather than taken from a library: it is a few comparisons on the world filter's
 estimate per guidance step; a general pattern fit (lemniscate, circle) is issue 10's.
@@ -35,15 +38,20 @@ class LineCourseParams:
     max_off_line_deg: float = 25.0
     # Two ends nearer than this (m) are no line: the pattern is not a back-and-forth one.
     min_length_m: float = 4.0
+    # A reversal or a course off the line counts once it has lasted this long (s): a line's
+    # turn-round at the pattern's 1 m/s^2 gives the other way at speed for a whole leg, a swing
+    # of the estimate lasts about a second.
+    persist_s: float = 1.5
 
     def __post_init__(self) -> None:
-        if not (self.min_speed_mps > 0 and 0 < self.max_off_line_deg < 90 and self.min_length_m > 0):
+        if not (self.min_speed_mps > 0 and 0 < self.max_off_line_deg < 90 and self.min_length_m > 0
+                and self.persist_s >= 0):
             raise ValueError(f"line course parameters out of range: {self}")
 
 
 class LineCourse:
     """The line and its two ends, from the ball's estimated position and velocity (world, m
-    and m/s) fed once per guidance step to :meth:`update`."""
+    and m/s) fed with their time (s) once per guidance step to :meth:`update`."""
 
     def __init__(self, params: LineCourseParams | None = None) -> None:
         self.params = params or LineCourseParams()
@@ -57,13 +65,16 @@ class LineCourse:
         self._sign = 0
         self._furthest: np.ndarray | None = None
         self._ends: dict[int, np.ndarray] = {}
+        # Since when the course has been off the line, and flying the other way along it.
+        self._off_since: float | None = None
+        self._flip_since: float | None = None
 
     @property
     def ends(self) -> dict[int, np.ndarray]:
         """The ends known: +1 the one reached flying along the axis, -1 the other (m, (2,))."""
         return dict(self._ends)
 
-    def update(self, p_W: np.ndarray, v_W: np.ndarray) -> None:
+    def update(self, t: float, p_W: np.ndarray, v_W: np.ndarray) -> None:
         h = np.asarray(v_W, float)[:2]
         p = np.asarray(p_W, float)[:2]
         speed = math.hypot(h[0], h[1])
@@ -78,20 +89,31 @@ class LineCourse:
             return
         along = float(d @ self._axis)
         if abs(along) < self._cos_off:
-            self.reset()  # not flying along the line: no line, or another one
+            if self._off_since is None:
+                self._off_since = t
+            if t - self._off_since >= self.params.persist_s:
+                self.reset()  # not flying along the line: no line, or another one
             return
+        self._off_since = None
         sign = 1 if along > 0.0 else -1
-        if sign != self._sign:
-            self._ends[self._sign] = self._furthest
-            self._sign, self._furthest = sign, p
-            if len(self._ends) == 2:
-                span = self._ends[1] - self._ends[-1]
-                length = math.hypot(span[0], span[1])
-                if length < self.params.min_length_m:
-                    self.reset()
-                    return
-                # The line through its two ends is a steadier direction than any one velocity.
-                self._axis = span / length
+        if sign == self._sign:
+            self._flip_since = None
+            return
+        if self._flip_since is None:
+            self._flip_since = t
+        if t - self._flip_since < self.params.persist_s:
+            return
+        self._flip_since = None
+        self._ends[self._sign] = self._furthest
+        self._sign, self._furthest = sign, p
+        if len(self._ends) == 2:
+            span = self._ends[1] - self._ends[-1]
+            length = math.hypot(span[0], span[1])
+            if length < self.params.min_length_m:
+                self.reset()
+                return
+            # The line through its two ends is a steadier direction than any one velocity.
+            self._axis = span / length
 
     def distance_to_turn(self, p_W: np.ndarray, v_W: np.ndarray) -> float | None:
         """How far (m) the ball at ``p_W`` flying at ``v_W`` has to go along the line to the end
