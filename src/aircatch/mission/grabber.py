@@ -726,10 +726,16 @@ class GrabberAgent(Agent):
         """How far round the ball the stand-off still has to circle (rad), or None where it may
         stay (guidance/path_alignment.py): onto the ball's line, modulo a half turn, in calm air
         or with no wind estimate; in wind within the window that keeps the rod's lean in the
-        ring's slot on both legs of the ball's line where there is one, else on this leg."""
+        ring's slot on both legs of the ball's line where there is one, else on this leg, or on
+        the next one once this one is too near its end for a run-in (``turn_clear_s``): the
+        circling round to it is done while no run-in could start anyway, and not after the
+        turn, in the few seconds the next leg leaves."""
         est = self._fresh_estimate(t)
         if est is None:
             return None
+        to_turn = self._time_to_turn(t, v_ball)
+        if to_turn is not None and to_turn < self.mc.turn_clear_s:
+            v_ball = -v_ball
         d = est[0] - st.p_W
         bearing = math.atan2(d[1], d[0])
         wind = self.vehicle.wind_estimate()
