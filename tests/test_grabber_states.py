@@ -552,6 +552,26 @@ def test_a_ball_lost_from_view_as_it_comes_in_while_lining_up_backs_the_grabber_
     assert "coasting" in why and lost_t < t_back < lost_t + 0.6
 
 
+@pytest.mark.parametrize("body_sees, backs_off", [(False, True), (True, False)])
+def test_a_ball_out_of_both_cameras_view_while_lining_up_is_not_flown_on_blind(make_scenario, body_sees,
+                                                                              backs_off):
+    # Lined up 2.8 m from a still ball, the end-effector camera loses it for a second (a pitch
+    # that puts it out of frame).  Unseen by both cameras, the coasting track is only the ball's
+    # last motion: the grabber backs off within align_blind_s.  With the body camera still on
+    # it, it holds the line.
+    lost = (8.0, 9.0)
+    agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: body_sees or t < 7.0,
+                             ee_visible=lambda t: t > 6.5 and not lost[0] <= t < lost[1],
+                             r_body=lambda t: 3.5, r_ee=lambda t: 2.8, wait=False, align_settle_s=5.0)
+    _run(agent, veh, 0.0, lost[1])
+    backoffs = [(t, why) for t, why in agent.log if why.startswith("backoff")]
+    assert bool(backoffs) == backs_off, agent.log
+    if backs_off:
+        t_back, why = backoffs[0]
+        assert "unseen by both cameras" in why
+        assert t_back == pytest.approx(lost[0] + agent.mc.align_blind_s, abs=0.1)
+
+
 def test_a_report_of_a_ball_under_the_ground_does_not_fly_the_grabber_into_it(make_scenario):
     # A wrong estimate (moving trial 32: 4 m under the ground) makes a transit goal no lower than
     # the guidance floor over the ground beneath the grabber.

@@ -750,6 +750,10 @@ class GrabberMissionConfig(StrictModel):
     transit_memory_s: Pos = 20.0
     # The ball may be out of the tracking camera's view this long before the track is given up.
     lost_timeout_s: Pos = 2.5
+    # Lining up, the ball unseen by both cameras for longer than this (s) is backed off from:
+    # it may have turned round towards the ring.  Brief losses (a pitch that takes it out of
+    # the end-effector camera's frame) last a quarter to a third of a second.
+    align_blind_s: Pos = 0.6
 
     @model_validator(mode="after")
     def _check_align_ranges(self) -> "GrabberMissionConfig":

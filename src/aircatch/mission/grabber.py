@@ -451,6 +451,13 @@ class GrabberAgent(Agent):
             if along < self.mc.align_min_range_m:
                 self._start_backoff(t, f"ball unseen, coasting {along:.2f} m from the ring while lining up")
                 return
+            # Out of both cameras' view the coasting track flies on the ball's last motion, which
+            # a turn-round at its line's end reverses (moving 13: the rod struck the airframe
+            # after 1.4 s blind).
+            blind_s = t - max(self._seen_ee_t, self._seen_body_t)
+            if blind_s > self.mc.align_blind_s:
+                self._start_backoff(t, f"ball unseen by both cameras for {blind_s:.1f} s while lining up")
+                return
             # A coasting track's prediction is no measurement: keep station on the ball's
             # last known motion until it is seen again.
             fresh = self._fresh_estimate(t)
