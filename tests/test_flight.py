@@ -269,3 +269,24 @@ def test_grabber_with_its_arm_out_stays_within_its_tilt_limit_through_a_mission(
         run.close()
     assert worst < limit + 5.0
     assert run.result(0.0).captured
+
+
+def test_land_disarms_on_the_ground_while_the_position_loop_asks_for_a_lean_it_cannot_have():
+    """Tipped nose-down 15 deg on the ball in its basket and 3 m short of where LAND was
+    engaged, a grabber cannot move, and its position loop asks for more lean.  As in
+    ArduCopter's update_throttle_mix, landing that request does not hold the collective up for
+    the attitude, so the throttle falls and the land detector fires in about 1.5 s; counted, it
+    took 3.2 s (moving trial 199 stood on its basket for 3 s and rolled over)."""
+    from aircatch.config.models import AirframeConfig, AutopilotConfig
+    from aircatch.vehicle.autopilot import Autopilot
+
+    ap = Autopilot(AirframeConfig(), AutopilotConfig(), 0.01)
+    ap.arm_and_takeoff(0.0, (0.0, 0.0, 0.0), 0.0, 5.0)
+    ap.land((0.0, 0.0, 0.4), (0.0, 0.0, 0.0))
+    c, s = math.cos(math.radians(15.0)), math.sin(math.radians(15.0))
+    nose_down = (c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c)
+    k = 0
+    while ap.mode == FlightMode.LAND and k < 600:
+        ap.update(0.01 * k, (-3.0, 0.0, 0.4), (0.0, 0.0, 0.0), nose_down, (0.0, 0.0, 0.0), 0.0)
+        k += 1
+    assert ap.mode == FlightMode.LANDED and 0.01 * k < 2.0, k

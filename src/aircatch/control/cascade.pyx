@@ -264,8 +264,11 @@ cdef class Cascade:
         cdef double tz = _clip(self.Jz * self.rate_yaw_p * (wz_d - w2), 0.8 * self.tmz)
         # ArduCopter's update_throttle_mix: attitude before the collective, except in a calm
         # descent, where the collective must be free to fall (a landed vehicle fighting the
-        # ground with its torques would never see its throttle at the lower limit).
-        cdef bint calm_descent = (vz_t < 0.0 and b3z > _LEAN_REQUEST_COS
+        # ground with its torques would never see its throttle at the lower limit).  Landing,
+        # a lean request does not count: tipped on the ball in its basket, the grabber's
+        # position loop asks for a lean it cannot have, and with the collective held up the
+        # land detector never fired (moving 199 rolled over after 3 s on the ground).
+        cdef bint calm_descent = (vz_t < 0.0 and (target.landing or b3z > _LEAN_REQUEST_COS)
                                   and b3x * R2 + b3y * R5 + b3z * R8 > _ANGLE_ERROR_COS)
         return self.mix(thrust, tx, ty, tz, self.mix_min if calm_descent else self.mix_max)
 

@@ -26,6 +26,9 @@ class ControlTarget(NamedTuple):
     yaw: float
     p_W: tuple[float, float, float] | None = None
     yaw_rate_ff: float = 0.0
+    # LAND's descent: a lean request then does not call for the attitude's share of the
+    # collective (ArduCopter's update_throttle_mix, flightmode->is_landing()).
+    landing: bool = False
 
 
 def rotor_layout(af: AirframeConfig) -> tuple[np.ndarray, np.ndarray]:

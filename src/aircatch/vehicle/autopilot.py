@@ -156,7 +156,7 @@ class Autopilot:
         elif mode is _LAND:
             pt = self._p_target
             target = ControlTarget((0.0, 0.0, -self.cfg.land_speed_mps), self._yaw_target,
-                                   None if pt is None else (pt[0], pt[1], p[2]))
+                                   None if pt is None else (pt[0], pt[1], p[2]), landing=True)
             thrusts = self.ctrl.update(target, p, v, R, omega)
             if (abs(v[2]) < _LAND_VEL_Z_MAX_MPS
                     and thrusts[0] + thrusts[1] + thrusts[2] + thrusts[3] < self._land_thrust_n):
