@@ -204,6 +204,23 @@ def test_a_transit_onto_a_ball_coming_its_way_brakes_on_the_guards_curve(make_sc
     assert far[1].positions and not far[1].commands
 
 
+def test_a_transit_within_reach_of_the_balls_guard_is_shaped_by_it_from_the_start(make_scenario):
+    """At rest 15 m from a ball coming its way at 2 m/s, nothing breaks the guard's curve yet;
+    a position set-point would have the autopilot accelerate at 4 m/s^2 towards it, and its jerk
+    limit carry the vehicle 2-3 m/s past the guard's command once that took over
+    (collaborative_windy 181, 198).  Within the distance at which the curve allows the
+    guidance's top speed, the transit is flown as guarded velocities from the start."""
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: False, ee_visible=lambda t: False)
+    ball, v_ball = np.array([15.0, 0.0, 6.0]), np.array([-2.0, 0.0, 0.0])
+    bus.send(1.0, "tracker", BallReport(1.0, "tracker", ball, v_ball, np.eye(3) * 0.01, 1))
+    _run(agent, veh, 1.0, 1.5)
+    assert agent.state == GrabberState.TRANSIT and veh.commands and not veh.positions
+    for c in veh.commands:
+        d = float(np.linalg.norm(ball + v_ball * (c.t - 1.0) - veh.p))
+        allowed = math.sqrt(agent.cfg.separation.braking_decel_mps2 * (d - agent.mc.track_min_range_m))
+        assert c.v_B[0] - v_ball[0] <= allowed + 0.05
+
+
 def test_a_ball_long_out_of_sight_is_looked_for_near_where_it_was_and_at_its_height(make_scenario):
     """The last estimate says the ball sinks and flies off at 3.5 m/s: flying after it for the
     whole transit memory sent a grabber tens of metres away and into the ground."""
@@ -574,13 +591,21 @@ def test_a_ball_out_of_both_cameras_view_while_lining_up_is_not_flown_on_blind(m
 
 def test_a_report_of_a_ball_under_the_ground_does_not_fly_the_grabber_into_it(make_scenario):
     # A wrong estimate (moving trial 32: 4 m under the ground) makes a transit goal no lower than
-    # the guidance floor over the ground beneath the grabber.
-    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: False, ee_visible=lambda t: False)
-    bus.send(1.0, "tracker", BallReport(1.0, "tracker", np.array([12.0, 0, -4.0]), np.zeros(3), np.eye(3) * 0.1, 1))
-    _run(agent, veh, 1.0, 4.0)
-    assert veh.positions
-    floor = veh.p[2] - veh.lidar_altitude() + agent.cfg.guidance.min_altitude_m
-    assert min(c.p_W[2] for c in veh.positions) == pytest.approx(floor)
+    # the guidance floor over the ground beneath the grabber: far off, as the autopilot's
+    # position set-point; near, where the ball's guard shapes the flight, as the velocity that
+    # closes on the floor and no lower.
+    for x, as_positions in [(30.0, True), (12.0, False)]:
+        agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: False, ee_visible=lambda t: False)
+        bus.send(1.0, "tracker", BallReport(1.0, "tracker", np.array([x, 0, -4.0]), np.zeros(3), np.eye(3) * 0.1, 1))
+        _run(agent, veh, 1.0, 4.0)
+        floor = veh.p[2] - veh.lidar_altitude() + agent.cfg.guidance.min_altitude_m
+        if as_positions:
+            assert veh.positions and not veh.commands
+            assert min(c.p_W[2] for c in veh.positions) == pytest.approx(floor)
+        else:
+            assert veh.commands and not veh.positions
+            sink = agent.cfg.autopilot.pos_z_p * (floor - veh.p[2])
+            assert min(c.v_B[2] for c in veh.commands) == pytest.approx(max(sink, -agent.cfg.guidance.max_climb_mps))
 
 
 def test_a_run_in_with_the_ball_drifting_off_its_line_is_abandoned(make_scenario):

@@ -224,8 +224,14 @@ class Agent:
     def send_position(self, cmd: PositionCommand) -> None:
         """Fly to a position, unless the guard would change how we fly now (our estimated
         velocity closes on a peer faster than its braking curve allows, or we are inside the
-        guard distance): then as the velocity the autopilot's position loop would ask for (P on
-        the position and heading errors), filtered by the guard like any velocity command.
+        guard distance) or a thing to keep off (:meth:`keep_off`) is near enough for the guard's
+        curve to hold the guidance's top speed (:meth:`_near_keep_off`): then as the velocity
+        the autopilot's position loop would ask for (P on the position and heading errors),
+        filtered by the guard like any velocity command.  Near a thing to keep off the guard
+        must shape the flight from the start: taking over only once the closing broke its
+        braking curve, it met a vehicle still accelerating at the position loop's 4 m/s^2,
+        which its jerk limit carried 2-3 m/s past the guard's command (collaborative_windy
+        181: 7 m/s of closing on the ball 8 m out, knocked off).
         Never below the guidance floor over the ground beneath us: a goal taken from a wrong
         ball estimate (moving trial 32: 4 m under the ground) must not fly the UAV into it."""
         st = self.vehicle.state()
@@ -234,7 +240,7 @@ class Agent:
         floor = ground + self.cfg.guidance.min_altitude_m
         if cmd.p_W[2] < floor:
             cmd = PositionCommand(cmd.t, np.array([cmd.p_W[0], cmd.p_W[1], floor]), cmd.yaw)
-        if not self.guard_acts(cmd.t, st.p_W, st.v_W):
+        if not self._near_keep_off(cmd.t, st.p_W) and not self.guard_acts(cmd.t, st.p_W, st.v_W):
             self.vehicle.send_position(cmd)
             return
         ap = self.cfg.autopilot
@@ -406,6 +412,17 @@ class Agent:
         the horizontal plane (:func:`guard_velocity`'s ``level_only``), with the guard's settings
         for them; none here."""
         return None
+
+    def _near_keep_off(self, t: float, p_W: np.ndarray) -> bool:
+        """A thing to keep off is closer (horizontally) than the distance at which its guard's
+        braking curve allows the guidance's top speed: from there on a flight at the
+        autopilot's own speed would be on the curve's wrong side before the guard acts."""
+        off = self.keep_off(t)
+        if off is None:
+            return False
+        things, cfg = off
+        reach = cfg.guard_distance_m + self.cfg.guidance.max_speed_mps ** 2 / cfg.braking_decel_mps2
+        return any(math.hypot(q.p_W[0] - p_W[0], q.p_W[1] - p_W[1]) < reach for q in things)
 
     def guard_acts(self, t: float, p_W: np.ndarray, v_W: np.ndarray) -> bool:
         """Would the separation guard change the world velocity ``v_W`` of a UAV at ``p_W``?"""
