@@ -41,6 +41,22 @@ def test_outside_the_guard_distance_closing_is_held_under_the_braking_curve():
     assert out[1] == 0.5 and out[2] == 0.0        # across the line to the peer: untouched, no push
 
 
+def test_a_uav_still_accelerating_towards_a_peer_is_held_further_under_the_curve():
+    # Accelerating at 4 m/s^2 towards the peer, the autopilot's jerk-limited shaping (5 m/s^3)
+    # adds 1.6 m/s of closing before it can brake: the command leaves room for it.  Accelerating
+    # away, or across the line to the peer, changes nothing.
+    d, jerk = CFG.guard_distance_m + 6.0, 5.0
+    v = np.array([3.0, 0.0, 0.0])
+    peer = [_peer([d, 0.0, 0.0])]
+    steady = guard_velocity(v, np.zeros(3), peer, CFG, False)
+    towards = guard_velocity(v, np.zeros(3), peer, CFG, False, a_W=np.array([4.0, 0.0, 0.0]), jerk_mps3=jerk)
+    assert steady[0] == pytest.approx(math.sqrt(CFG.braking_decel_mps2 * 6.0))
+    assert towards[0] == pytest.approx(steady[0] - 4.0 ** 2 / (2 * jerk))
+    for a in ([-4.0, 0.0, 0.0], [0.0, 4.0, 0.0]):
+        assert np.array_equal(guard_velocity(v, np.zeros(3), peer, CFG, False, a_W=np.array(a), jerk_mps3=jerk),
+                              steady)
+
+
 def test_inside_it_the_closing_part_goes_and_a_push_away_comes():
     # Peer 3 m ahead at the same height; we are told to fly at it and a little to the left.
     out = guard_velocity(np.array([2.0, 1.0, 0.0]), np.zeros(3), [_peer([3.0, 0.0, 0.0])], CFG, False)

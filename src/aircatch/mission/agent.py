@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from aircatch.config.models import Scenario, SeparationConfig, UavConfig
+from aircatch.geometry.rotations import quat_to_matrix
 from aircatch.guidance.ball_feedforward import BallFeedForward
 from aircatch.guidance.image_pd import ImageTarget
 from aircatch.messages import BodyVelocityCommand, PeerState, PositionCommand, VehicleState
@@ -75,6 +76,10 @@ _BRAKE_S = 1.0
 # the spot was clear ground for the whole airframe, and the gnss preset's drift since the take-off
 # is under a metre.
 _HOME_REACHED_M = 1.0
+# Gravity (m/s^2), for the acceleration a tilt gives; and the thrust axis's least up component
+# for it (cos 60 deg): tipped further, the vehicle is no longer flying its commands.
+_G = 9.81
+_LEVEL_AXIS_MIN_Z = 0.5
 
 
 class Agent:
@@ -433,13 +438,25 @@ class Agent:
         things, which keep their course whatever we do."""
         v = v_W
         peers = self.peers.predictions(t) if self.cfg.separation.enabled else []
-        if peers:
-            v = guard_velocity(v, p_W, peers, self.cfg.separation, self.right_of_way)
         off = self.keep_off(t)
+        if not peers and off is None:
+            return v
+        a_W, jerk = self._level_acceleration(), self.cfg.autopilot.jerk_xy_max_mps3
+        if peers:
+            v = guard_velocity(v, p_W, peers, self.cfg.separation, self.right_of_way, a_W=a_W, jerk_mps3=jerk)
         if off is not None:
             things, cfg = off
-            v = guard_velocity(v, p_W, things, cfg, right_of_way=False, level_only=True)
+            v = guard_velocity(v, p_W, things, cfg, right_of_way=False, level_only=True, a_W=a_W, jerk_mps3=jerk)
         return v
+
+    def _level_acceleration(self) -> np.ndarray:
+        """The vehicle's own horizontal acceleration (m/s^2, world) from its tilt: a multirotor
+        accelerates along its thrust's level part, g tan(tilt) (drag takes a little of it in
+        fast flight, which errs on the safe side here)."""
+        b3 = quat_to_matrix(self.vehicle.state().q_WB)[:, 2]
+        if b3[2] <= _LEVEL_AXIS_MIN_Z:
+            return np.zeros(3)
+        return np.array([_G * b3[0] / b3[2], _G * b3[1] / b3[2], 0.0])
 
     def _keep_apart(self, t: float, v_H: np.ndarray) -> np.ndarray:
         """The heading-frame velocity ``v_H`` filtered by the separation guard."""

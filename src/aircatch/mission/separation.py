@@ -11,7 +11,9 @@ that v . n is how fast we open the distance), d the distance and d_g the guard d
 
 The closing speed is held under a braking curve rather than cut at one distance: the autopilot
 needs more than a second (its jerk limit and velocity loop) to stop from the guidance's 3 m/s,
-and a command that drops to zero at the guard distance is followed metres late.
+and a command that drops to zero at the guard distance is followed metres late.  A UAV still
+accelerating towards the peer at a gains a^2 / 2j more before its jerk-limited shaping (jerk j)
+can turn that into braking: that much more closing counts against the curve, s above gaining it.
 
 Right of way: a UAV that keeps its course (the grabber in its terminal phase, where a sidestep
 would miss the ball) is not filtered against a peer that gives way, and that peer takes the whole
@@ -78,7 +80,8 @@ def allowed_closing(d: float, cfg: SeparationConfig) -> float:
 
 
 def guard_velocity(v_W: np.ndarray, p_W: np.ndarray, peers: list[PeerPrediction],
-                   cfg: SeparationConfig, right_of_way: bool, level_only: bool = False) -> np.ndarray:
+                   cfg: SeparationConfig, right_of_way: bool, level_only: bool = False,
+                   a_W: np.ndarray | None = None, jerk_mps3: float = math.inf) -> np.ndarray:
     """The velocity command ``v_W`` (3,) (m/s, world) of a UAV at ``p_W`` (3,) (m), filtered
     against ``peers`` (see the module's equations); the command itself where no peer calls for
     a change.  A peer that gives way to us while we keep our course is left to do so.  With
@@ -89,6 +92,11 @@ def guard_velocity(v_W: np.ndarray, p_W: np.ndarray, peers: list[PeerPrediction]
     or below, sent a grabber towards the one or into the other; ``collaborative_decoys`` trial
     42, a ball estimated 2 m above and coming down at 3 m/s, and the grabber sent down into the
     ground at 1.5 m/s).
+
+    ``a_W`` is the UAV's own acceleration (m/s^2, world) and ``jerk_mps3`` its autopilot's jerk
+    limit: accelerating towards a peer, the closing still to come, a^2 / 2j, counts against the
+    curve (``moving`` trial 135: a transit accelerating at 4 m/s^2 onto the ball ran 2.5 m/s
+    past the guard's command and knocked it off).
 
     Peers are handled one after another: with two UAVs, as here, the result is exact; with more,
     the push from one may close a little on another.
@@ -105,7 +113,8 @@ def guard_velocity(v_W: np.ndarray, p_W: np.ndarray, peers: list[PeerPrediction]
         # Giving way to a peer that keeps its course: its closing speed is ours to take.
         gives_way = q.right_of_way and not right_of_way
         peer_closing = max(0.0, float(q.v_W @ n)) if gives_way else 0.0
-        excess = peer_closing - float(v @ n) - allowed_closing(d, cfg)
+        towards = 0.0 if a_W is None else max(0.0, -float(a_W @ n))
+        excess = peer_closing - float(v @ n) + towards * towards / (2.0 * jerk_mps3) - allowed_closing(d, cfg)
         if excess > 0.0:
             v += excess * n
         if level_only or d >= cfg.guard_distance_m:
