@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from aircatch.config.models import Scenario, SeparationConfig, UavConfig
+from aircatch.control.multirotor import G
 from aircatch.geometry.rotations import quat_to_matrix
 from aircatch.guidance.ball_feedforward import BallFeedForward
 from aircatch.guidance.image_pd import ImageTarget
@@ -76,9 +77,8 @@ _BRAKE_S = 1.0
 # the spot was clear ground for the whole airframe, and the gnss preset's drift since the take-off
 # is under a metre.
 _HOME_REACHED_M = 1.0
-# Gravity (m/s^2), for the acceleration a tilt gives; and the thrust axis's least up component
-# for it (cos 60 deg): tipped further, the vehicle is no longer flying its commands.
-_G = 9.81
+# The thrust axis's least up component for the acceleration a tilt gives (cos 60 deg): tipped
+# further, the vehicle is no longer flying its commands.
 _LEVEL_AXIS_MIN_Z = 0.5
 
 
@@ -245,7 +245,7 @@ class Agent:
         floor = ground + self.cfg.guidance.min_altitude_m
         if cmd.p_W[2] < floor:
             cmd = PositionCommand(cmd.t, np.array([cmd.p_W[0], cmd.p_W[1], floor]), cmd.yaw)
-        if not self._near_keep_off(cmd.t, st.p_W) and not self.guard_acts(cmd.t, st.p_W, st.v_W):
+        if not self._near_keep_off(cmd.t, st.p_W) and not self.guard_acts(cmd.t, st, st.v_W):
             self.vehicle.send_position(cmd)
             return
         ap = self.cfg.autopilot
@@ -429,11 +429,11 @@ class Agent:
         reach = cfg.guard_distance_m + self.cfg.guidance.max_speed_mps ** 2 / cfg.braking_decel_mps2
         return any(math.hypot(q.p_W[0] - p_W[0], q.p_W[1] - p_W[1]) < reach for q in things)
 
-    def guard_acts(self, t: float, p_W: np.ndarray, v_W: np.ndarray) -> bool:
-        """Would the separation guard change the world velocity ``v_W`` of a UAV at ``p_W``?"""
-        return not np.array_equal(self._guarded(t, p_W, v_W), v_W)
+    def guard_acts(self, t: float, st: VehicleState, v_W: np.ndarray) -> bool:
+        """Would the separation guard change the world velocity ``v_W`` of a UAV in state ``st``?"""
+        return not np.array_equal(self._guarded(t, st, v_W), v_W)
 
-    def _guarded(self, t: float, p_W: np.ndarray, v_W: np.ndarray) -> np.ndarray:
+    def _guarded(self, t: float, st: VehicleState, v_W: np.ndarray) -> np.ndarray:
         """The world velocity ``v_W`` filtered against the peers, then against :meth:`keep_off`'s
         things, which keep their course whatever we do."""
         v = v_W
@@ -441,7 +441,7 @@ class Agent:
         off = self.keep_off(t)
         if not peers and off is None:
             return v
-        a_W, jerk = self._level_acceleration(), self.cfg.autopilot.jerk_xy_max_mps3
+        p_W, a_W, jerk = st.p_W, self._level_acceleration(st), self.cfg.autopilot.jerk_xy_max_mps3
         if peers:
             v = guard_velocity(v, p_W, peers, self.cfg.separation, self.right_of_way, a_W=a_W, jerk_mps3=jerk)
         if off is not None:
@@ -449,21 +449,22 @@ class Agent:
             v = guard_velocity(v, p_W, things, cfg, right_of_way=False, level_only=True, a_W=a_W, jerk_mps3=jerk)
         return v
 
-    def _level_acceleration(self) -> np.ndarray:
+    @staticmethod
+    def _level_acceleration(st: VehicleState) -> np.ndarray:
         """The vehicle's own horizontal acceleration (m/s^2, world) from its tilt: a multirotor
         accelerates along its thrust's level part, g tan(tilt) (drag takes a little of it in
         fast flight, which errs on the safe side here)."""
-        b3 = quat_to_matrix(self.vehicle.state().q_WB)[:, 2]
+        b3 = quat_to_matrix(st.q_WB)[:, 2]
         if b3[2] <= _LEVEL_AXIS_MIN_Z:
             return np.zeros(3)
-        return np.array([_G * b3[0] / b3[2], _G * b3[1] / b3[2], 0.0])
+        return np.array([G * b3[0] / b3[2], G * b3[1] / b3[2], 0.0])
 
     def _keep_apart(self, t: float, v_H: np.ndarray) -> np.ndarray:
         """The heading-frame velocity ``v_H`` filtered by the separation guard."""
         st = self.vehicle.state()
         c, s = math.cos(st.yaw), math.sin(st.yaw)
         v_W = np.array([c * v_H[0] - s * v_H[1], s * v_H[0] + c * v_H[1], v_H[2]])
-        g = self._guarded(t, st.p_W, v_W)
+        g = self._guarded(t, st, v_W)
         if np.array_equal(g, v_W):
             return v_H  # untouched: not even the rounding of two rotations
         return np.array([c * g[0] + s * g[1], -s * g[0] + c * g[1], g[2]])
