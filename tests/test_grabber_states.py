@@ -34,9 +34,10 @@ class RecordingVehicle(Vehicle):
         self.landed_called = False
         self.wind = None
         self.v = np.zeros(3)
+        self.q = np.array([1.0, 0, 0, 0])
 
     def state(self):
-        return VehicleState(0.0, self.p.copy(), self.v.copy(), np.array([1.0, 0, 0, 0]), np.zeros(3))
+        return VehicleState(0.0, self.p.copy(), self.v.copy(), self.q.copy(), np.zeros(3))
 
     def mode(self):
         return self.flight_mode
@@ -241,7 +242,7 @@ def test_a_ball_long_out_of_sight_is_looked_for_near_where_it_was_and_at_its_hei
 
 def test_stale_report_does_not_start_the_mission_and_lost_link_times_out(make_scenario):
     agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: False, ee_visible=lambda t: False,
-                               time_limit_s=20.0)
+                               time_limit_s=20.0, landing=NO_SURVEY)
     bus.send(9.0, "tracker", BallReport(1.0, "tracker", np.array([10.0, 0, 6]), np.zeros(3), np.eye(3), 1))
     # The time limit runs from the agent's first tick (9 s).
     _run(agent, veh, 9.0, 30.0)
@@ -674,6 +675,78 @@ def test_after_the_grab_the_grabber_does_not_come_down_on_a_roof(make_scenario):
     _run(agent, veh, t, t + 1.4, before=lambda tt: agent_t.update(t=tt))
     assert not veh.landed_called
     _run(agent, veh, t + 1.4, t + 3.0, before=lambda tt: agent_t.update(t=tt))
+    assert veh.landed_called
+
+
+def _landing_after_a_spell(make_scenario, spell=None):
+    """When a grabber over flat ground 6 m down sends LAND after its grab, having first flown
+    a 4 s spell in which ``spell(veh, s)`` sets its vehicle at ``s`` seconds in (None: not
+    within 10 s of the grab).  After the spell it flies level, its rangefinder on the ground."""
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False,
+                               landing=NO_SURVEY)
+    t = _run(agent, veh, 0.0, 1.0)
+    t = _run(agent, veh, t, t + 4.0, before=lambda tt: spell and spell(veh, tt - 1.0))
+    veh.q = np.array([1.0, 0, 0, 0])
+    veh.lidar_altitude = lambda: 6.0
+    t = _run(agent, veh, t, 10.0)
+    assert agent.state == GrabberState.APPROACH
+    veh.switch = True
+    end = t + 10.0
+    while not veh.landed_called and t < end:
+        t = _run(agent, veh, t, t + 0.01)
+    return t if veh.landed_called else None
+
+
+@pytest.mark.parametrize("pitch_deg", [30.0, 50.0])
+def test_a_tilted_rangefinder_does_not_sink_the_ground_and_turn_it_into_a_roof(make_scenario, pitch_deg):
+    # The rangefinder measures along the body's -z: pitched in a hard transit (32 deg in
+    # collaborative_decoys 125) it reads the slant range to the ground.  Taken as a height, the
+    # ground the grabber follows sank 1.4 m, the true ground then read as a roof, and the
+    # landing's way out flew it 10 s away from that "roof" onto the real one.  Corrected by the
+    # tilt (and past 45 deg not taken at all), the ground stays put: after the grab the grabber
+    # lands when it would have without the tilted spell.
+    pitch = math.radians(pitch_deg)
+
+    def pitched(veh, s):
+        veh.q = np.array([math.cos(pitch / 2), 0.0, math.sin(pitch / 2), 0.0])
+        veh.lidar_altitude = lambda: 6.0 / math.cos(pitch)
+
+    level = _landing_after_a_spell(make_scenario)
+    assert level is not None
+    assert _landing_after_a_spell(make_scenario, pitched) == pytest.approx(level, abs=0.015)
+
+
+def test_the_estimates_height_drifting_over_a_roof_does_not_make_the_ground_a_roof(make_scenario):
+    # Over a roof 3 m high for 4 s the estimated height rises 0.6 m that the vehicle did not fly
+    # (an EKF's velocity error carried into its height: collaborative_decoys 3).  Past the roof's
+    # edge the ground lies 0.6 m higher in the estimate's frame than before the roof: it is the
+    # ground all the same, and the grabber lands as it would have without the roof.
+    def over_roof(veh, s):
+        veh.lidar_altitude = lambda: 3.0
+        veh.p = np.array([0.0, 0.0, 6.0 + 0.15 * s])
+
+    level = _landing_after_a_spell(make_scenario)
+    assert _landing_after_a_spell(make_scenario, over_roof) == pytest.approx(level, abs=0.015)
+
+
+def test_a_grabber_out_of_time_over_a_roof_moves_off_it_before_it_lands(make_scenario):
+    # The time limit runs out while the grabber tracks the ball over a building (the rangefinder
+    # steps up 3 m): sent LAND there, it came down on the roof's edge (collaborative_decoys 26).
+    # It lands as after a capture: level off the roof first, then down once over the ground (the
+    # ball 8 m ahead, its column far enough off).
+    agent, veh, bus = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: False,
+                               r_body=lambda t: 8.0, wait=False, time_limit_s=8.0, landing=NO_SURVEY)
+    clock = {"t": 0.0}
+    roof = {"until": math.inf}
+    veh.lidar_altitude = lambda: 3.0 if 6.0 <= clock["t"] < roof["until"] else 6.0
+    tick = lambda tt: clock.update(t=tt)  # noqa: E731
+    t = _run(agent, veh, 0.0, 12.0, before=tick)
+    assert agent.outcome == GrabberOutcome.TIMEOUT and agent.state == GrabberState.LAND
+    assert not veh.landed_called
+    flown = {c.t: c for c in veh.commands if c.t > t - 2.0}
+    assert flown and all(math.hypot(*c.v_B[:2]) > 1.0 and c.v_B[2] == 0.0 for c in flown.values())
+    roof["until"] = t
+    _run(agent, veh, t, t + 3.0, before=tick)
     assert veh.landed_called
 
 

@@ -822,11 +822,6 @@ class TrackerMissionConfig(StrictModel):
     # Time constant of the low-pass on the ball velocity fed forward while tracking (s), as the
     # grabber's ball_velocity_filter_s.
     ball_velocity_filter_s: Pos = 1.0
-    # Before landing the tracker moves level until no peer is within the separation guard
-    # distance of its column and the column is this far (m) to the side of the target's track:
-    # the drone's span and the rod's swing take under 1.5 m, the rest covers the track's
-    # estimate and a path that curves.
-    landing_track_clearance_m: Pos = 5.0
     # It lands anyway after this long (s): at the guard's 1.5 m/s push, 5 m take under 4 s.
     clear_landing_timeout_s: Pos = 10.0
     # Before that it flies back over its take-off spot at the search's height, at this speed
@@ -865,8 +860,15 @@ class SeparationConfig(StrictModel):
 
 
 class LandingCheckConfig(StrictModel):
-    """The look at a landing spot's footprint with the downward rangefinder before LAND
+    """Where a UAV comes down at its mission's end: the target's column it keeps out of, and the
+    look at a landing spot's footprint with the downward rangefinder before LAND
     (mission/landing_survey.py)."""
+
+    # Before landing a UAV moves level until its column is this far (m) to the side of the
+    # target's track (the tracker's, and the grabber's when it gives up with the ball still on
+    # the rod): the drone's span and the rod's swing take under 1.5 m, the rest covers the
+    # track's estimate and a path that curves.
+    track_clearance_m: Pos = 5.0
 
     # Radius flown round the spot (m; 0: no survey): the grabber's retracted basket reaches
     # 0.7 m ahead of its centre, its propellers 0.4 m.

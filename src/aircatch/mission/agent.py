@@ -55,14 +55,18 @@ class TargetKnowledge:
                    lowest_ball_m=lowest_target - rod.rod_length_m - 0.5 * rod.ball_diameter_m)
 
 
-# Something under us this much above the ground (m), by the downward rangefinder, is a roof or a
-# box that a landing would come down on (collaborative_decoys: the red roof's 3 m building, the
-# 1 m box).  The ground is where the rangefinder put it last, in the estimate's frame, followed
-# with ``_GROUND_TAU_S``: the EKF's height wanders (the gnss preset's 0.5 m over a minute, 1.5 m
-# seen), and against the EKF's origin the ground itself read as a roof for 10 s, the landing's
-# way out pushing the grabber on until it came down beside the box (collaborative_decoys 14).
-_OBJECT_ABOVE_GROUND_M = 0.5
-_GROUND_TAU_S = 2.0
+# The rangefinder's surface (the estimated height less the reading) moves smoothly as the EKF's
+# height wanders (the gnss preset's 1.5 m over a minute, its velocity error carried into it: 0.4 m
+# within a second in collaborative_decoys 3), and steps at an object's edge.  So an object is told
+# by its edge: a step up by this much (m) from one reading to the next, at the guidance rate, puts
+# the UAV over a roof or a box (collaborative_decoys: the red roof's 3 m building, the 1 m box)
+# until a step down; elsewhere the surface is the ground.  Between two readings the estimate's
+# drift and the LW20's 1 cm of noise move it by centimetres.  Held instead to a fixed height over a
+# slowly followed ground, the ground lagged the estimate 0.56 m as the grabber crossed the roof,
+# read as a roof from then on, and the landing's way out flew the grabber off that "roof" and onto
+# the real one (collaborative_decoys 3, 26).  Objects standing on objects are not told apart: the
+# surface after a step down is the ground.
+_EDGE_STEP_M = 0.3
 # The ground seen below for this long (s) before the way down counts as clear: at the landing
 # escape's 1.5 m/s, the propellers' reach past the roof's edge.
 _GROUND_SEEN_S = 0.5
@@ -80,6 +84,14 @@ _HOME_REACHED_M = 1.0
 # The thrust axis's least up component for the acceleration a tilt gives (cos 60 deg): tipped
 # further, the vehicle is no longer flying its commands.
 _LEVEL_AXIS_MIN_Z = 0.5
+# The downward rangefinder measures along the body's -z axis: its height is the range times the
+# axis's up component, as ArduCopter's surface tracking has it (sensors.cpp, read_rangefinder).
+# Tipped past 45 deg (ArduCopter's 0.707 there) the beam's spot is farther off than the airframe's
+# footprint and no height is taken.  Uncorrected, the transit's 32 deg tilt read the ground 1.8 m
+# too far, the followed ground sank 1.4 m below the true one, and the true ground read as a roof
+# from then on: the landing's way out flew 10 s away from it and came down on the real roof
+# (collaborative_decoys 125).
+_RANGEFINDER_MIN_AXIS_Z = 0.707
 
 
 class Agent:
@@ -101,6 +113,9 @@ class Agent:
         # Where the ground is under this UAV (m, world z as estimated): its height less the
         # rangefinder's where that sees the ground (None before the first reading).
         self._ground_z_W: float | None = None
+        # The rangefinder's last surface (m, estimate's frame) and whether it is an object's top.
+        self._surface_z_W: float | None = None
+        self._over_object = False
         self.bus.register(self.name)
         self._next_guidance = 0.0
         self.last_command: BodyVelocityCommand | None = None
@@ -219,8 +234,9 @@ class Agent:
         v[2] = min(max(v[2], -g.max_climb_mps), g.max_climb_mps)
         # After the limits, so that they cannot cut the guard's push (which may add up to
         # max_push_mps to them); before the floor, which holds whatever the guard wants.
-        v = self._keep_apart(cmd.t, v)
-        if v[2] < 0.0 and self.vehicle.lidar_altitude() < g.min_altitude_m:
+        st = self.vehicle.state()
+        v = self._keep_apart(cmd.t, st, v)
+        if v[2] < 0.0 and self._height_above_ground(st) < g.min_altitude_m:
             v[2] = 0.5
         cmd = BodyVelocityCommand(cmd.t, v, cmd.yaw_rate)
         self.vehicle.send_body_velocity(cmd)
@@ -240,8 +256,8 @@ class Agent:
         Never below the guidance floor over the ground beneath us: a goal taken from a wrong
         ball estimate (moving trial 32: 4 m under the ground) must not fly the UAV into it."""
         st = self.vehicle.state()
-        lidar = self.vehicle.lidar_altitude()
-        ground = st.p_W[2] - lidar if math.isfinite(lidar) else 0.0
+        height = self._height_above_ground(st)
+        ground = st.p_W[2] - height if math.isfinite(height) else 0.0
         floor = ground + self.cfg.guidance.min_altitude_m
         if cmd.p_W[2] < floor:
             cmd = PositionCommand(cmd.t, np.array([cmd.p_W[0], cmd.p_W[1], floor]), cmd.yaw)
@@ -384,7 +400,7 @@ class Agent:
 
     def _ground_below(self, t: float, st: VehicleState) -> bool:
         """Whether the way down is clear of the scene's objects: the rangefinder has seen the
-        ground (nothing ``_OBJECT_ABOVE_GROUND_M`` above where it last put the ground) for
+        ground (no object's edge stepped up since it last stepped down: ``_EDGE_STEP_M``) for
         ``_GROUND_SEEN_S`` since it last saw an object there.  Without a reading (out of range,
         none fitted) there is nothing to tell, and the way counts as clear."""
         if self._object_below(st):
@@ -395,22 +411,36 @@ class Agent:
         return t - self._ground_seen_since >= _GROUND_SEEN_S
 
     def _follow_ground(self, st: VehicleState) -> None:
-        """Follow the ground's height in the estimate's frame on the readings that see it: the
-        first is the ground the UAV stands on before its take-off."""
-        lidar = self.vehicle.lidar_altitude()
-        if not math.isfinite(lidar):
+        """Follow the ground's height in the estimate's frame on the readings that see it (the
+        first is the ground the UAV stands on before its take-off), and whether an object's
+        edge (``_EDGE_STEP_M``) has put the UAV over a roof or a box."""
+        height = self._height_above_ground(st)
+        if not math.isfinite(height):
             return
-        z = st.p_W[2] - lidar
-        if self._ground_z_W is None:
+        z = st.p_W[2] - height
+        if self._surface_z_W is not None:
+            step = z - self._surface_z_W
+            if step > _EDGE_STEP_M:
+                self._over_object = True
+            elif step < -_EDGE_STEP_M:
+                self._over_object = False
+        self._surface_z_W = z
+        if not self._over_object:
             self._ground_z_W = z
-        elif z - self._ground_z_W <= _OBJECT_ABOVE_GROUND_M:
-            self._ground_z_W += min(1.0, self.dt / _GROUND_TAU_S) * (z - self._ground_z_W)
 
     def _object_below(self, st: VehicleState) -> bool:
         """The rangefinder sees something standing on the ground under this UAV (a roof, a box)."""
+        return self._over_object and math.isfinite(self._height_above_ground(st))
+
+    def _height_above_ground(self, st: VehicleState) -> float:
+        """The downward rangefinder's vertical height above whatever is under us (m), from its
+        range and the estimated attitude; inf without a reading or tipped past
+        ``_RANGEFINDER_MIN_AXIS_Z``."""
         lidar = self.vehicle.lidar_altitude()
-        return math.isfinite(lidar) and self._ground_z_W is not None and \
-            st.p_W[2] - lidar - self._ground_z_W > _OBJECT_ABOVE_GROUND_M
+        up = quat_to_matrix(st.q_WB)[2, 2]
+        if not math.isfinite(lidar) or up < _RANGEFINDER_MIN_AXIS_Z:
+            return math.inf
+        return lidar * up
 
     def keep_off(self, t: float) -> tuple[list[PeerPrediction], SeparationConfig] | None:
         """Things other than our peers that this UAV closes on no faster than it can brake, in
@@ -459,9 +489,8 @@ class Agent:
             return np.zeros(3)
         return np.array([G * b3[0] / b3[2], G * b3[1] / b3[2], 0.0])
 
-    def _keep_apart(self, t: float, v_H: np.ndarray) -> np.ndarray:
+    def _keep_apart(self, t: float, st: VehicleState, v_H: np.ndarray) -> np.ndarray:
         """The heading-frame velocity ``v_H`` filtered by the separation guard."""
-        st = self.vehicle.state()
         c, s = math.cos(st.yaw), math.sin(st.yaw)
         v_W = np.array([c * v_H[0] - s * v_H[1], s * v_H[0] + c * v_H[1], v_H[2]])
         g = self._guarded(t, st, v_W)

@@ -130,6 +130,10 @@ class GrabberAgent(Agent):
         self._grab_W = np.zeros(3)
         # Since when the landing has waited for the target to leave its spot (s).
         self._rod_wait_from: float | None = None
+        # Whether LAND has been sent, and the target's track (position, velocity) when the
+        # mission was given up, which the way down keeps out of.
+        self._land_sent = False
+        self._target_track: tuple[np.ndarray, np.ndarray] | None = None
         # When the outcome was last sent to the other UAVs (s).
         self._grab_report_t = -math.inf
         self.min_clearance_est = math.inf
@@ -187,8 +191,10 @@ class GrabberAgent(Agent):
         return self.state in (GrabberState.ALIGN, GrabberState.APPROACH, GrabberState.EGRESS, GrabberState.LAND)
 
     def keep_off(self, t: float) -> tuple[list[PeerPrediction], SeparationConfig] | None:
-        """The ball's fresh estimate, keeping its course, in the states that keep off it."""
-        est = self._fresh_estimate(t) if self.state in _KEEP_OFF_BALL else None
+        """The ball's fresh estimate, keeping its course, in the states that keep off it, and on
+        the way down from a mission given up (after a capture the estimate is of our basket)."""
+        given_up = self.state == GrabberState.LAND and self.outcome != GrabberOutcome.CAPTURED
+        est = self._fresh_estimate(t) if self.state in _KEEP_OFF_BALL or given_up else None
         if est is None:
             return None
         return [PeerPrediction("ball", est[0], est[1], right_of_way=True)], self._ball_guard
@@ -269,7 +275,9 @@ class GrabberAgent(Agent):
         self.vehicle.set_arm_extension(0.0)
         self._arm_out_since = None
         self._send_grab_report(t)
-        self.vehicle.land()
+        fresh = self._fresh_estimate(t)
+        # The target flies on with its ball: the descent keeps out of its track's column.
+        self._target_track = None if fresh is None else (np.array(fresh[0], float), np.array(fresh[1], float))
         self.set_state(t, GrabberState.LAND, why)
 
     def _watch_clearance(self, t, st) -> None:
@@ -627,6 +635,7 @@ class GrabberAgent(Agent):
                 if self.return_and_land(t, st, self.mc.egress_decel_mps2,
                                         self.mc.return_speed_mps if home else None, _CLEAR_LANDING_TIMEOUT_S,
                                         survey=self._clear_of_the_rod(t, st)):
+                    self._land_sent = True
                     self.set_state(t, GrabberState.LAND)
 
     def _clear_of_the_rod(self, t, st) -> bool | None:
@@ -674,7 +683,21 @@ class GrabberAgent(Agent):
         self.send(BodyVelocityCommand(t, np.array([min(fwd_ball, 0.0) - 1.0, 0.0, -sink]), 0.0))
 
     def _land(self, t, st, body, ee) -> None:
-        if self.vehicle.mode() == FlightMode.LANDED:
+        if self.vehicle.mode() == FlightMode.DISARMED:
+            # Given up before it took off: nothing to bring down.
+            self._land_sent = True
+        if not self._land_sent:
+            # A mission given up (out of time, of attempts, the ball lost) comes down as one that
+            # ends in a capture: out of the peers' columns, of the target's track and off the
+            # roofs first.  Sent LAND where it gave up, the grabber came down on the red roof's
+            # edge it was flying over (collaborative_decoys 26).
+            home = self.mc.land_at_home and t - self.state_since < self.mc.return_timeout_s
+            self._land_sent = self.return_and_land(
+                t, st, self.cfg.separation.braking_decel_mps2, self.mc.return_speed_mps if home else None,
+                _CLEAR_LANDING_TIMEOUT_S, track=self._target_track,
+                track_clearance_m=self.cfg.landing.track_clearance_m)
+            return
+        if self.vehicle.mode() in (FlightMode.LANDED, FlightMode.DISARMED):
             self.set_state(t, GrabberState.DONE if self.outcome == GrabberOutcome.CAPTURED else GrabberState.FAILED)
 
     def _done(self, t, st, body, ee) -> None:

@@ -235,7 +235,7 @@ class TrackerAgent(Agent):
             climb = max(-g.max_climb_mps, min(g.max_climb_mps, climb))
             self._landing = self.return_and_land(
                 t, st, self.cfg.separation.braking_decel_mps2, self.tc.return_speed_mps if home else None,
-                self.tc.clear_landing_timeout_s, climb, self._target_track, self.tc.landing_track_clearance_m)
+                self.tc.clear_landing_timeout_s, climb, self._target_track, self.cfg.landing.track_clearance_m)
             return
         if self.vehicle.mode() == FlightMode.LANDED:
             self.set_state(t, TrackerState.DONE)
