@@ -590,6 +590,24 @@ def test_a_ball_out_of_both_cameras_view_while_lining_up_is_not_flown_on_blind(m
         assert t_back == pytest.approx(lost[0] + agent.mc.align_blind_s, abs=0.1)
 
 
+def test_tracking_a_coasting_track_holds_station_rather_than_follow_its_prediction(make_scenario):
+    # The body camera sees the ball sink and slip left in the image at 3.5 m, then loses it:
+    # the coasted track's place runs on down and to the left.  Followed, a track lost so (the
+    # decoy on the pole, collaborative_decoys 178) led the grabber 3 m down in 2 s onto a roof.
+    # While the track coasts the grabber turns and climbs or sinks no more than the ball's own
+    # fed-forward motion asks (none here) until the ball is seen again.
+    lost = 6.0
+    agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: t < lost, ee_visible=lambda t: False,
+                             y=lambda t: 0.4 * max(0.0, t - 5.0), wait=False)
+    _run(agent, veh, 0.0, lost)
+    assert agent.state == GrabberState.TRACK
+    n = len(veh.commands)
+    _run(agent, veh, lost, lost + 0.3)
+    coasting = veh.commands[n + 1:]
+    assert coasting and agent.state == GrabberState.TRACK
+    assert all(abs(c.yaw_rate) < 1e-9 and abs(c.v_B[2]) < 1e-9 for c in coasting)
+
+
 def test_a_report_of_a_ball_under_the_ground_does_not_fly_the_grabber_into_it(make_scenario):
     # A wrong estimate (moving trial 32: 4 m under the ground) makes a transit goal no lower than
     # the guidance floor over the ground beneath the grabber: far off, as the autopilot's
@@ -727,6 +745,19 @@ def test_the_estimates_height_drifting_over_a_roof_does_not_make_the_ground_a_ro
 
     level = _landing_after_a_spell(make_scenario)
     assert _landing_after_a_spell(make_scenario, over_roof) == pytest.approx(level, abs=0.015)
+
+
+def test_a_rounded_object_passed_over_without_an_edge_back_down_is_not_taken_for_a_roof(make_scenario):
+    # The rangefinder sweeps over a rounded top (a ball on a pole seen from beside it): the
+    # surface steps up 0.35 m, rises to 2 m and falls back smoothly, with no step down at its
+    # far side.  Back at the ground's height it is the ground again: over an "object" from then
+    # on, a grabber flew its landing's way out onto the roof (collaborative_decoys 89).
+    def over_ball(veh, s):
+        h = 0.35 + 1.65 * math.sin(math.pi * s / 4.0) - 0.15 * s / 4.0
+        veh.lidar_altitude = lambda: 6.0 - h
+
+    level = _landing_after_a_spell(make_scenario)
+    assert _landing_after_a_spell(make_scenario, over_ball) == pytest.approx(level, abs=0.015)
 
 
 def test_a_grabber_out_of_time_over_a_roof_moves_off_it_before_it_lands(make_scenario):

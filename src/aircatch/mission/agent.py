@@ -64,8 +64,11 @@ class TargetKnowledge:
 # drift and the LW20's 1 cm of noise move it by centimetres.  Held instead to a fixed height over a
 # slowly followed ground, the ground lagged the estimate 0.56 m as the grabber crossed the roof,
 # read as a roof from then on, and the landing's way out flew the grabber off that "roof" and onto
-# the real one (collaborative_decoys 3, 26).  Objects standing on objects are not told apart: the
-# surface after a step down is the ground.
+# the real one (collaborative_decoys 3, 26).  A rounded top (a ball on a pole seen from beside
+# it) has no edge to step down from: the surface back within the step of the ground it left is
+# the ground again (collaborative_decoys 89: over an "object" for 50 s, the grabber landed on
+# the roof's edge).  Objects standing on objects are not told apart: the surface after a step
+# down is the ground.
 _EDGE_STEP_M = 0.3
 # The ground seen below for this long (s) before the way down counts as clear: at the landing
 # escape's 1.5 m/s, the propellers' reach past the roof's edge.
@@ -422,7 +425,7 @@ class Agent:
             step = z - self._surface_z_W
             if step > _EDGE_STEP_M:
                 self._over_object = True
-            elif step < -_EDGE_STEP_M:
+            elif step < -_EDGE_STEP_M or (self._over_object and z - self._ground_z_W < _EDGE_STEP_M):
                 self._over_object = False
         self._surface_z_W = z
         if not self._over_object:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import replace
 
 import numpy as np
 
@@ -410,9 +409,12 @@ class GrabberAgent(Agent):
             tgt = image_target(body)
             if coasting:
                 # A coasted track's size drifts, and its range with it (a metre in a second):
-                # closed on, it flies the grabber into a ball coming its way.  Hold station on
-                # the fed-forward velocity until the ball is seen again.
-                tgt = replace(tgt, range_m=self.mc.track_range_m, range_rate_mps=0.0)
+                # closed on, it flies the grabber into a ball coming its way.  Its place and rates
+                # run on unchecked too: followed, a track lost 0.4 s after it was confirmed led
+                # the grabber 3 m down in 2 s, onto a roof (collaborative_decoys 178; it was the
+                # decoy on the pole).  Hold station on the fed-forward velocity until the ball is
+                # seen again: the ball where the guidance wants it, at the stand-off, still.
+                tgt = ImageTarget(K.cx, K.cy, 0.0, 0.0, self.mc.track_range_m, 0.0)
         # The ball at the image centre: the camera above the ring then looks over the basket,
         # whose ring and claws would hide a ball aimed at the ring's height.
         cmd = image_pd(tgt, K, self.cfg.guidance, self.mc.track_range_m)
