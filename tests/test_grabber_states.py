@@ -89,8 +89,8 @@ class FlyingVehicle(RecordingVehicle):
 class ScriptedCamera:
     """Sees the ball at range ``r(t)`` ahead and ``y(t)`` to its left while ``visible(t)``."""
 
-    def __init__(self, name, r, visible, y=lambda t: 0.0):
-        self.name, self.r, self.visible, self.y = name, r, visible, y
+    def __init__(self, name, r, visible, y=lambda t: 0.0, z=lambda t: 0.0):
+        self.name, self.r, self.visible, self.y, self.z = name, r, visible, y, z
         self.next_t = 0.0
 
     def observe(self, t):
@@ -99,9 +99,9 @@ class ScriptedCamera:
         self.next_t += 1 / 30
         dets = ()
         if self.visible(t):
-            r, y = self.r(t), self.y(t)
-            d = 2 * K.fy * math.tan(math.asin(0.09 / math.hypot(r, y)))
-            dets = (BallDetection(t, K.cx - K.fx * y / r, K.cy, d, 1.0, False, np.eye(2) * 0.25, 0.3),)
+            r, y, z = self.r(t), self.y(t), self.z(t)
+            d = 2 * K.fy * math.tan(math.asin(0.09 / math.hypot(r, y, z)))
+            dets = (BallDetection(t, K.cx - K.fx * y / r, K.cy - K.fy * z / r, d, 1.0, False, np.eye(2) * 0.25, 0.3),)
         # The scripted vehicle sits level at the origin facing +x: so does each camera.
         return CameraObservation(t, self.name, dets, K, R_BC_FORWARD, np.zeros(3), R_WB=np.eye(3), p_WB=np.zeros(3))
 
@@ -111,7 +111,7 @@ NO_SURVEY = {"survey_radius_m": 0.0}
 
 
 def _grabber(make_scenario, body_visible, ee_visible, r_body=lambda t: 3.5, r_ee=lambda t: 1.5,
-             wait=True, y=lambda t: 0.0, body_camera=None, landing=None, **mission):
+             wait=True, y=lambda t: 0.0, body_camera=None, landing=None, z_body=lambda t: 0.0, know=KNOW, **mission):
     sc = make_scenario(uavs=[{"name": "grabber", "role": "grabber", "manipulator": {},
                               "grabber": {"time_limit_s": 60.0, **mission}, "landing": landing or {},
                               "cameras": [{"name": "body", "position_m": [0.1, 0, 0.2]},
@@ -119,8 +119,9 @@ def _grabber(make_scenario, body_visible, ee_visible, r_body=lambda t: 3.5, r_ee
                        comms=CommsConfig(drop_rate=0.0, latency_jitter_s=0.0).model_dump())
     bus = MessageBus(sc.comms, np.random.default_rng(0))
     veh = RecordingVehicle()
-    cams = {"body": body_camera or ScriptedCamera("body", r_body, body_visible, y), "ee": ScriptedCamera("ee", r_ee, ee_visible, y)}
-    agent = GrabberAgent(sc.uavs[0], veh, cams, bus, KNOW, 20.0, initial_guess_W=np.array([8.0, 0, 6.0]),
+    cams = {"body": body_camera or ScriptedCamera("body", r_body, body_visible, y, z_body),
+            "ee": ScriptedCamera("ee", r_ee, ee_visible, y)}
+    agent = GrabberAgent(sc.uavs[0], veh, cams, bus, know, 20.0, initial_guess_W=np.array([8.0, 0, 6.0]),
                          wait_for_report=wait)
     bus.register("tracker")
     return agent, veh, bus
@@ -590,22 +591,28 @@ def test_a_ball_out_of_both_cameras_view_while_lining_up_is_not_flown_on_blind(m
         assert t_back == pytest.approx(lost[0] + agent.mc.align_blind_s, abs=0.1)
 
 
-def test_tracking_a_coasting_track_holds_station_rather_than_follow_its_prediction(make_scenario):
-    # The body camera sees the ball sink and slip left in the image at 3.5 m, then loses it:
-    # the coasted track's place runs on down and to the left.  Followed, a track lost so (the
-    # decoy on the pole, collaborative_decoys 178) led the grabber 3 m down in 2 s onto a roof.
-    # While the track coasts the grabber turns and climbs or sinks no more than the ball's own
-    # fed-forward motion asks (none here) until the ball is seen again.
-    lost = 6.0
-    agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: t < lost, ee_visible=lambda t: False,
-                             y=lambda t: 0.4 * max(0.0, t - 5.0), wait=False)
-    _run(agent, veh, 0.0, lost)
-    assert agent.state == GrabberState.TRACK
-    n = len(veh.commands)
-    _run(agent, veh, lost, lost + 0.3)
-    coasting = veh.commands[n + 1:]
-    assert coasting and agent.state == GrabberState.TRACK
-    assert all(abs(c.yaw_rate) < 1e-9 and abs(c.v_B[2]) < 1e-9 for c in coasting)
+def test_tracking_sinks_no_lower_than_a_ball_of_the_targets_could_hang(make_scenario):
+    # The body camera's track is 1.5 m below it at the stand-off: lower than the rules let the
+    # target's ball hang (5.4 m over the ground, less perception's 1 m margin, the body camera
+    # 0.2 m above the vehicle's origin: a floor at 4.2 m).  Perception refutes such a track after
+    # its patience; until then the grabber follows it down no further than the floor (the decoy
+    # on the pole led a grabber 3 m down onto a roof: collaborative_decoys 178).
+    know = TargetKnowledge(0.18, 1.5, lowest_ball_m=5.4)
+    for z, floored in [(4.3, True), (9.0, False)]:
+        agent, veh, _ = _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: False,
+                                 z_body=lambda t: -1.5, wait=False, know=know)
+        veh.p = np.array([0.0, 0.0, z])
+        veh.lidar_altitude = lambda z=z: z
+        tracked = set()
+        _run(agent, veh, 0.0, 4.0, before=lambda t: agent.state == GrabberState.TRACK and tracked.add(round(t, 6)))
+        tracking = [c for c in veh.commands if round(c.t, 6) in tracked]
+        floor = 5.4 - 1.0 - agent.body_cam_height
+        least = agent.cfg.autopilot.pos_z_p * (floor - z)
+        assert tracking
+        if floored:
+            assert all(c.v_B[2] >= least - 1e-9 for c in tracking) and min(c.v_B[2] for c in tracking) < 0.0
+        else:
+            assert min(c.v_B[2] for c in tracking) == pytest.approx(-agent.cfg.guidance.max_climb_mps)
 
 
 def test_a_report_of_a_ball_under_the_ground_does_not_fly_the_grabber_into_it(make_scenario):

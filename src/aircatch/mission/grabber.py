@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import enum
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -27,6 +28,7 @@ from aircatch.guidance.target_switch import TargetSwitch, VisualTarget
 from aircatch.messages import BallReport, BodyVelocityCommand, GrabReport, PositionCommand, TrackState
 from aircatch.mission.agent import Agent, image_target
 from aircatch.mission.separation import PeerPrediction
+from aircatch.perception.ball_perception import BELOW_LOWEST_MARGIN_M
 from aircatch.perception.ball_world_filter import OWN_FRAME
 from aircatch.perception.line_course import LineCourse
 from aircatch.sensors.camera_pose import EE_CAMERA_AHEAD_OF_BASE_M
@@ -409,12 +411,9 @@ class GrabberAgent(Agent):
             tgt = image_target(body)
             if coasting:
                 # A coasted track's size drifts, and its range with it (a metre in a second):
-                # closed on, it flies the grabber into a ball coming its way.  Its place and rates
-                # run on unchecked too: followed, a track lost 0.4 s after it was confirmed led
-                # the grabber 3 m down in 2 s, onto a roof (collaborative_decoys 178; it was the
-                # decoy on the pole).  Hold station on the fed-forward velocity until the ball is
-                # seen again: the ball where the guidance wants it, at the stand-off, still.
-                tgt = ImageTarget(K.cx, K.cy, 0.0, 0.0, self.mc.track_range_m, 0.0)
+                # closed on, it flies the grabber into a ball coming its way.  Hold station on
+                # the fed-forward velocity until the ball is seen again.
+                tgt = replace(tgt, range_m=self.mc.track_range_m, range_rate_mps=0.0)
         # The ball at the image centre: the camera above the ring then looks over the basket,
         # whose ring and claws would hide a ball aimed at the ring's height.
         cmd = image_pd(tgt, K, self.cfg.guidance, self.mc.track_range_m)
@@ -425,7 +424,7 @@ class GrabberAgent(Agent):
             v_H = np.array(cmd.v_B, float)
             v_H[1] += orbit_velocity(path_err, tgt.range_m, self.mc.path_gain, self.mc.path_max_mps)
             cmd = BodyVelocityCommand(t, v_H, cmd.yaw_rate)
-        self.send(cmd)
+        self.send(self._above_the_lowest_ball(cmd, st))
         on_path = path_err is None or abs(path_err) < math.radians(self.mc.path_tolerance_deg)
         settled = target == VisualTarget.BALL and abs(tgt.range_m - self.mc.track_range_m) < 1.0 \
             and abs(tgt.u - K.cx) < 40
@@ -436,6 +435,22 @@ class GrabberAgent(Agent):
         arm_ready = self._arm_out_since is not None and t - self._arm_out_since > self._arm_travel_s + 1.0
         if ee is not None and ee.seen and settled and on_path and arm_ready:
             self.set_state(t, GrabberState.ALIGN, "end-effector camera on the ball")
+
+    def _above_the_lowest_ball(self, cmd: BodyVelocityCommand, st) -> BodyVelocityCommand:
+        """``cmd`` with its climb rate raised to keep the grabber no lower than it would fly
+        level with a ball at the lowest the rules let it hang, less the margin perception refutes
+        a lower ball by (over the ground the rangefinder last saw, in the estimate's frame),
+        approached at the autopilot's altitude gain.  The track it follows may be no ball of the
+        target's before perception has refuted it: the decoy on the pole, lost 0.4 s after its
+        track was confirmed, led a grabber following its coasted place 3 m down in 2 s and onto
+        the red roof (collaborative_decoys 178)."""
+        if self.know.lowest_ball_m is None or self._ground_z_W is None:
+            return cmd
+        floor = self._ground_z_W + self.know.lowest_ball_m - BELOW_LOWEST_MARGIN_M - self.body_cam_height
+        v_up_min = self.cfg.autopilot.pos_z_p * (floor - st.p_W[2])
+        if cmd.v_B[2] >= v_up_min:
+            return cmd
+        return BodyVelocityCommand(cmd.t, np.array([cmd.v_B[0], cmd.v_B[1], v_up_min]), cmd.yaw_rate)
 
     def _range_while_tracking(self, t, st, body) -> float | None:
         """The ball's range from the body camera's sighting, or, while the camera has lost it,

@@ -52,7 +52,7 @@ _OWN_SIGHTING_FRESH_S = 0.5
 # A ball estimated this far (m) below the lowest the rules let it hang is not the target's: the
 # ground under the UAV from its rangefinder (rough ground, tilt) and the target's own height
 # hold, each a few decimetres; the scenes' pole ball stands 1.8 m below the lowest.
-_BELOW_LOWEST_MARGIN_M = 1.0
+BELOW_LOWEST_MARGIN_M = 1.0
 
 
 @dataclass(frozen=True)
@@ -218,14 +218,14 @@ class BallPerception:
 
     def _below_the_lowest(self, est: BallEstimate, ground_z_W: float) -> bool:
         """Whether the estimate puts the ball, even two sigmas higher, more than
-        ``_BELOW_LOWEST_MARGIN_M`` below the lowest the rules let it hang: a red ball on a pole
+        ``BELOW_LOWEST_MARGIN_M`` below the lowest the rules let it hang: a red ball on a pole
         (collaborative_decoys: 3.6 m, the ball at 5.4 m or higher), which the grabber, close
         under its top, cannot hold against a drone above it, and lined up on until its
         manipulator struck the pole or the roof beside it."""
         if self.lowest_ball_m is None:
             return False
         height = est.p_W[2] - ground_z_W + 2.0 * math.sqrt(max(est.cov_W[2, 2], 0.0))
-        return height < self.lowest_ball_m - _BELOW_LOWEST_MARGIN_M
+        return height < self.lowest_ball_m - BELOW_LOWEST_MARGIN_M
 
     def _refuted_after_patience(self, since_by_camera: dict[str, tuple[int, float]], obs: CameraObservation,
                                 track: BallTrack, est: BallEstimate) -> bool:
