@@ -767,6 +767,25 @@ def test_a_rounded_object_passed_over_without_an_edge_back_down_is_not_taken_for
     assert _landing_after_a_spell(make_scenario, over_ball) == pytest.approx(level, abs=0.015)
 
 
+def test_a_run_in_under_way_when_time_runs_out_is_flown_to_its_end(make_scenario):
+    # Given up the moment the ball entered the basket, the grabber braked into the rod
+    # (collaborative_windy 175).  A run-in begun before the time limit ends as run-ins do.
+    def grabber(limit):
+        return _grabber(make_scenario, body_visible=lambda t: True, ee_visible=lambda t: True, wait=False,
+                        time_limit_s=limit, landing=NO_SURVEY)
+
+    agent, veh, _ = grabber(60.0)
+    _run(agent, veh, 0.0, 10.0)
+    started = next(ts for ts, s in agent.log if s.startswith("approach"))
+    limit = started + 0.3
+    agent, veh, _ = grabber(limit)
+    t = _run(agent, veh, 0.0, limit + 0.5)
+    assert agent.state == GrabberState.APPROACH and agent.outcome is None
+    veh.switch = True
+    _run(agent, veh, t, t + 1.0)
+    assert agent.outcome == GrabberOutcome.CAPTURED
+
+
 def test_a_grabber_out_of_time_over_a_roof_moves_off_it_before_it_lands(make_scenario):
     # The time limit runs out while the grabber tracks the ball over a building (the rangefinder
     # steps up 3 m): sent LAND there, it came down on the roof's edge (collaborative_decoys 26).

@@ -226,7 +226,9 @@ class GrabberAgent(Agent):
         self._watch_clearance(t, st)
         if self.state in _OUTSIDE_RUN_IN and self._stray_grab(t):
             return
-        if self.state not in (GrabberState.EGRESS, GrabberState.LAND, GrabberState.DONE,
+        # A run-in under way is flown to its end (2-3 s): given up at the moment the ball entered
+        # the basket, the grabber braked into the rod (collaborative_windy 175).
+        if self.state not in (GrabberState.APPROACH, GrabberState.EGRESS, GrabberState.LAND, GrabberState.DONE,
                               GrabberState.FAILED) and t - self._t_start > self.mc.time_limit_s:
             seen = max(self._seen_body_t, self._seen_ee_t)
             lost = t - seen > self.mc.lost_timeout_s
