@@ -395,6 +395,15 @@ class Agent:
         self._home_cmd = self._home_cmd + step
         return self._home_cmd.copy()
 
+    def climbing_to(self, cmd: BodyVelocityCommand, z: float, floor_z: float) -> BodyVelocityCommand:
+        """``cmd`` with its climb rate raised, where it is lower, to that which approaches the
+        height ``floor_z`` from ``z`` (m, world) at the autopilot's altitude gain (ArduCopter
+        PSC_POSZ_P), so that a floor is approached and held as a position target would be."""
+        v_up_min = self.cfg.autopilot.pos_z_p * (floor_z - z)
+        if cmd.v_B[2] >= v_up_min:
+            return cmd
+        return BodyVelocityCommand(cmd.t, np.array([cmd.v_B[0], cmd.v_B[1], v_up_min]), cmd.yaw_rate)
+
     def move_level(self, t: float, st: VehicleState, v: np.ndarray, climb_mps: float = 0.0) -> None:
         """Fly the level world velocity ``v`` (m/s; its vertical part is ignored), climbing at
         ``climb_mps``."""

@@ -441,18 +441,14 @@ class GrabberAgent(Agent):
     def _above_the_lowest_ball(self, cmd: BodyVelocityCommand, st) -> BodyVelocityCommand:
         """``cmd`` with its climb rate raised to keep the grabber no lower than it would fly
         level with a ball at the lowest the rules let it hang, less the margin perception refutes
-        a lower ball by (over the ground the rangefinder last saw, in the estimate's frame),
-        approached at the autopilot's altitude gain.  The track it follows may be no ball of the
+        a lower ball by (over the ground the rangefinder last saw, in the estimate's frame).  The track it follows may be no ball of the
         target's before perception has refuted it: the decoy on the pole, lost 0.4 s after its
         track was confirmed, led a grabber following its coasted place 3 m down in 2 s and onto
         the red roof (collaborative_decoys 178)."""
         if self.know.lowest_ball_m is None or self._ground_z_W is None:
             return cmd
         floor = self._ground_z_W + self.know.lowest_ball_m - BELOW_LOWEST_MARGIN_M - self.body_cam_height
-        v_up_min = self.cfg.autopilot.pos_z_p * (floor - st.p_W[2])
-        if cmd.v_B[2] >= v_up_min:
-            return cmd
-        return BodyVelocityCommand(cmd.t, np.array([cmd.v_B[0], cmd.v_B[1], v_up_min]), cmd.yaw_rate)
+        return self.climbing_to(cmd, st.p_W[2], floor)
 
     def _range_while_tracking(self, t, st, body) -> float | None:
         """The ball's range from the body camera's sighting, or, while the camera has lost it,

@@ -22,11 +22,6 @@ from aircatch.mission.agent import Agent, image_target
 from aircatch.vehicle.interface import FlightMode
 
 
-# Climb rate per metre below the floor over the target drone (1/s): the autopilot's own altitude
-# gain (ArduCopter PSC_POSZ_P), so the floor is approached and held as a position target would be.
-_FLOOR_GAIN_PER_S = 1.0
-
-
 # The target's track is taken from the ball's estimate this long (s) before the grab is reported:
 # the report comes grab_confirm_s (0.3 s) after the ball is pulled off, and the ball world filter's
 # velocity takes about a second to follow the ball from its drone into the grabber's basket.
@@ -218,12 +213,7 @@ class TrackerAgent(Agent):
         over the target drone.  A target turning towards the tracker faster than it backs away
         drew it down into the drone's height (collaborative trial 64: struck 2 s after the turn)."""
         floor = z_ball + self.know.rod_length_m + self.tc.min_height_above_drone_m
-        v_up_min = _FLOOR_GAIN_PER_S * (floor - z)
-        if cmd.v_B[2] >= v_up_min:
-            return cmd
-        v = np.array(cmd.v_B, float)
-        v[2] = v_up_min
-        return BodyVelocityCommand(cmd.t, v, cmd.yaw_rate)
+        return self.climbing_to(cmd, z, floor)
 
     def _land(self, t, st, view) -> None:
         if not self._landing:
@@ -231,7 +221,7 @@ class TrackerAgent(Agent):
             # drone's highest, which it may cross on the way.
             home = self.tc.land_at_home and t - self.state_since < self.tc.return_timeout_s
             g = self.cfg.guidance
-            climb = _FLOOR_GAIN_PER_S * (self.tc.takeoff_altitude_m - st.p_W[2])
+            climb = self.cfg.autopilot.pos_z_p * (self.tc.takeoff_altitude_m - st.p_W[2])
             climb = max(-g.max_climb_mps, min(g.max_climb_mps, climb))
             self._landing = self.return_and_land(
                 t, st, self.cfg.separation.braking_decel_mps2, self.tc.return_speed_mps if home else None,
